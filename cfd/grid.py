@@ -1,0 +1,105 @@
+"""Finite-volume grid of the vertically two-dimensional flow model.
+
+x is streamwise, uniform and periodic with length ``length_x`` and ``nx`` cells
+(``nx = 1`` gives the 1DV model of uniform flow). y is bed-normal, from the
+bottom of the fluid domain ``y_bottom`` (0 for a fixed rough bed, negative
+when the domain reaches into an erodible deposit) to the rigid lid at
+``depth``. Cells may be stretched toward the bottom: cell heights grow
+geometrically upward with ratio ``stretching`` (1 = uniform).
+
+Arrays on cells have shape ``(ny, nx)``, index ``[j, i]`` with j along y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Cell geometry of the fluid domain.
+
+    Parameters
+    ----------
+    length_x : float
+        Streamwise period L_x [m].
+    nx : int
+        Number of cells along x (>= 1).
+    depth : float
+        Water depth h, level of the rigid lid above the bed level y = 0 [m].
+    ny : int
+        Number of cells along y (>= 4).
+    stretching : float
+        Ratio of the heights of two neighbouring cells, upper over lower
+        (1 <= stretching <= 1.2).
+    y_bottom : float
+        Level of the bottom boundary [m]; 0 on a fixed bed, negative when the
+        fluid domain reaches down into an erodible deposit.
+    """
+
+    length_x: float
+    nx: int
+    depth: float
+    ny: int
+    stretching: float = 1.0
+    y_bottom: float = 0.0
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("length_x", self.length_x > 0, "> 0 m"),
+            ("nx", isinstance(self.nx, (int, np.integer)) and self.nx >= 1, "an integer >= 1"),
+            ("depth", self.depth > 0, "> 0 m"),
+            ("ny", isinstance(self.ny, (int, np.integer)) and self.ny >= 4, "an integer >= 4"),
+            ("stretching", 1.0 <= self.stretching <= 1.2, "in [1, 1.2]"),
+            ("y_bottom", self.y_bottom <= 0.0 and self.y_bottom > -self.depth, "in (-depth, 0] m"),
+        ]
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"grid.{name} = {getattr(self, name)!r} is not allowed: must be {allowed}")
+
+    @cached_property
+    def dx(self) -> float:
+        """Cell length along x [m]."""
+        return self.length_x / self.nx
+
+    @cached_property
+    def x_faces(self) -> np.ndarray:
+        """x of the nx + 1 cell faces [m], from 0 to length_x."""
+        return np.linspace(0.0, self.length_x, self.nx + 1)
+
+    @cached_property
+    def x_centres(self) -> np.ndarray:
+        """x of the nx cell centres [m]."""
+        return (np.arange(self.nx) + 0.5) * self.dx
+
+    @cached_property
+    def y_faces(self) -> np.ndarray:
+        """y of the ny + 1 cell faces [m], from y_bottom to depth."""
+        r = self.stretching
+        heights = r ** np.arange(self.ny)
+        faces = np.concatenate([[0.0], np.cumsum(heights)])
+        faces = self.y_bottom + (self.depth - self.y_bottom) * faces / faces[-1]
+        faces[-1] = self.depth
+        return faces
+
+    @cached_property
+    def dy(self) -> np.ndarray:
+        """Cell heights [m], shape (ny,)."""
+        return np.diff(self.y_faces)
+
+    @cached_property
+    def y_centres(self) -> np.ndarray:
+        """y of the ny cell centres [m]."""
+        return 0.5 * (self.y_faces[1:] + self.y_faces[:-1])
+
+    @cached_property
+    def area(self) -> np.ndarray:
+        """Cell areas in the x-y plane dx * dy [m^2], shape (ny, nx)."""
+        return np.outer(self.dy, np.full(self.nx, self.dx))
+
+    def volumes(self, width: float) -> np.ndarray:
+        """Cell volumes for a slab of spanwise width ``width`` [m^3], shape (ny, nx)."""
+        return self.area * width

@@ -1,0 +1,116 @@
+"""The k-epsilon closure with particle terms: pure kernels.
+
+Standard k-epsilon model (Launder & Spalding 1974) with the buoyancy and
+particle terms of DESIGN section 3:
+
+    nu_t = C_mu k^2 / eps
+    Dk/Dt   = div((nu + nu_t/sigma_k) grad k)   + P_k + G - eps + S_k
+    Deps/Dt = div((nu + nu_t/sigma_eps) grad eps) + (eps/k)(C_1eps P_k + C_3eps G - C_2eps eps)
+              + (eps/k) S_k
+    P_k = nu_t [2 (dU/dx)^2 + 2 (dV/dy)^2 + (dU/dy + dV/dx)^2]
+    G   = ((sigma - rho)/rho) g cos(theta) (nu_t/S_c) dC/dy
+
+G < 0 where C decreases upward (stable stratification destroys turbulence).
+
+Misprints of the reference paper, NOT followed here (DESIGN section 3): its
+P_k prints (dU/dx + dV/dy)^2 (which is zero by continuity) where the shear
+term (dU/dy + dV/dx)^2 belongs; its eps equation swaps the labels C_2eps and
+C_3eps (the destruction coefficient is C_2eps = 1.92); its appendix force
+equations square the relative velocity once too often and print cos for sin.
+
+The source terms are split for a positive implicit step (Patankar 1980,
+section 7.2): positive parts are explicit, negative parts are written as
+(S/phi_old) phi_new, which only adds to the diagonal, so k and eps stay
+positive for any time step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cfd.config import FlowConfig, KEpsilonConstants
+from cfd.grid import Grid
+from cfd.operators import centre_spacing, shift_x
+
+
+def eddy_viscosity(k: np.ndarray, eps: np.ndarray, constants: KEpsilonConstants) -> np.ndarray:
+    """Eddy viscosity nu_t = C_mu k^2/eps [m2/s]."""
+    return constants.C_mu * k * k / eps
+
+
+def shear_rate_at_corners(grid: Grid, U: np.ndarray, V: np.ndarray,
+                          dudy_bottom: np.ndarray) -> np.ndarray:
+    """Shear rate dU/dy + dV/dx at the corners (x-face i, y-face j) [1/s], shape (ny + 1, nx).
+
+    Parameters
+    ----------
+    grid : Grid
+    U, V : numpy.ndarray
+        Staggered velocities, shapes (ny, nx) and (ny + 1, nx).
+    dudy_bottom : numpy.ndarray
+        dU/dy at the bottom face, shape (nx,) (from the wall condition).
+        At the lid dU/dy = 0 and V = 0.
+    """
+    ny, nx = U.shape
+    dudy = np.zeros((ny + 1, nx))
+    dudy[1:-1] = (U[1:] - U[:-1]) / centre_spacing(grid)
+    dudy[0] = dudy_bottom
+    dvdx = (V - shift_x(V, -1)) / grid.dx
+    return dudy + dvdx
+
+
+def strain_rate_squared(grid: Grid, U: np.ndarray, V: np.ndarray,
+                        dudy_bottom: np.ndarray) -> np.ndarray:
+    """2 (dU/dx)^2 + 2 (dV/dy)^2 + (dU/dy + dV/dx)^2 at the cells [1/s2], shape (ny, nx).
+
+    The squared shear rate is averaged over the four corners of each cell.
+    """
+    dudx = (shift_x(U, 1) - U) / grid.dx
+    dvdy = (V[1:] - V[:-1]) / grid.dy[:, None]
+    g2 = shear_rate_at_corners(grid, U, V, dudy_bottom) ** 2
+    g2_faces = 0.5 * (g2 + shift_x(g2, 1))  # at the y-faces above the cell centres
+    return 2.0 * dudx**2 + 2.0 * dvdy**2 + 0.5 * (g2_faces[1:] + g2_faces[:-1])
+
+
+def shear_production(grid: Grid, U: np.ndarray, V: np.ndarray, nu_t: np.ndarray,
+                     dudy_bottom: np.ndarray) -> np.ndarray:
+    """Shear production P_k = nu_t [2 U_x^2 + 2 V_y^2 + (U_y + V_x)^2] [m2/s3], shape (ny, nx)."""
+    return nu_t * strain_rate_squared(grid, U, V, dudy_bottom)
+
+
+def concentration_gradient(grid: Grid, C: np.ndarray) -> np.ndarray:
+    """dC/dy at the cell centres [1/m] (second order, one-sided at the ends)."""
+    return np.gradient(C, grid.y_centres, axis=0)
+
+
+def buoyant_production(grid: Grid, C: np.ndarray, nu_t: np.ndarray, config: FlowConfig) -> np.ndarray:
+    """Buoyant production G = ((sigma - rho)/rho) g cos(theta) (nu_t/S_c) dC/dy [m2/s3].
+
+    Negative where C decreases upward.
+    """
+    return (config.relative_density * config.gravity * config.cos_theta
+            * nu_t / config.constants.S_c * concentration_gradient(grid, C))
+
+
+def turbulence_source_split(k: np.ndarray, eps: np.ndarray, P_k: np.ndarray, G: np.ndarray,
+                            S_k: np.ndarray, constants: KEpsilonConstants
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Positive-preserving split of the k and eps source terms.
+
+    Returns ``(k_explicit, k_implicit, eps_explicit, eps_implicit)`` such that
+    the source of k is ``k_explicit - k_implicit * k_new`` and that of eps is
+    ``eps_explicit - eps_implicit * eps_new``, with all four arrays >= 0:
+
+    - k:   P_k + G+ + S_k+  -  (eps + G- + S_k-)/k * k_new
+    - eps: (eps/k)(C1 P_k + C3 G+ + S_k+)  -  (C2 eps + C3 G- + S_k-)/k * eps_new
+
+    where X+ = max(X, 0), X- = max(-X, 0), all other factors at the old time.
+    """
+    g_pos, g_neg = np.maximum(G, 0.0), np.maximum(-G, 0.0)
+    s_pos, s_neg = np.maximum(S_k, 0.0), np.maximum(-S_k, 0.0)
+    inv_k = 1.0 / k
+    k_explicit = P_k + g_pos + s_pos
+    k_implicit = (eps + g_neg + s_neg) * inv_k
+    eps_explicit = eps * inv_k * (constants.C1 * P_k + constants.C3 * g_pos + s_pos)
+    eps_implicit = (constants.C2 * eps + constants.C3 * g_neg + s_neg) * inv_k
+    return k_explicit, k_implicit, eps_explicit, eps_implicit

@@ -1,0 +1,90 @@
+"""Finite-volume operators on the staggered periodic-x grid (layout in :mod:`cfd.state`).
+
+Pure functions ``(grid, arrays) -> arrays``. x is periodic, so shifts along
+x are ``numpy.roll``; with nx = 1 every x-difference is exactly zero, which is
+what makes the nx = 1 model the 1DV model.
+
+- Divergence at the cells: (U[i+1] - U[i])/dx + (V[j+1] - V[j])/dy_j.
+- Advection in conservative form with first-order upwind (donor-cell)
+  values, d(u phi)/dx + d(v phi)/dy; it keeps a positive scalar positive when
+  the explicit step respects the CFL limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cfd.grid import Grid
+
+
+def shift_x(a: np.ndarray, offset: int) -> np.ndarray:
+    """``a`` at index i + offset along x (periodic), i.e. ``a[:, i + offset]``."""
+    return np.roll(a, -offset, axis=1)
+
+
+def to_x_faces(cells: np.ndarray) -> np.ndarray:
+    """Average of the two cells either side of each x-face, shape (ny, nx)."""
+    return 0.5 * (cells + shift_x(cells, -1))
+
+
+def to_interior_y_faces(cells: np.ndarray) -> np.ndarray:
+    """Average of the two cells either side of each interior y-face, shape (ny - 1, nx)."""
+    return 0.5 * (cells[1:] + cells[:-1])
+
+
+def centre_spacing(grid: Grid) -> np.ndarray:
+    """Distances between neighbouring cell centres, shape (ny - 1, 1) [m]."""
+    return np.diff(grid.y_centres)[:, None]
+
+
+def divergence(grid: Grid, U: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Divergence dU/dx + dV/dy of the staggered velocity at the cells [1/s], shape (ny, nx)."""
+    return (shift_x(U, 1) - U) / grid.dx + (V[1:] - V[:-1]) / grid.dy[:, None]
+
+
+def upwind_advection_cells(grid: Grid, U: np.ndarray, V: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Upwind d(U phi)/dx + d(V phi)/dy of a cell scalar ``phi``, shape (ny, nx).
+
+    Fluxes through the x-faces use U there, fluxes through the y-faces use V
+    there; V = 0 at the bottom and the lid closes the column.
+    """
+    phi_west = shift_x(phi, -1)
+    flux_x = np.where(U > 0.0, U * phi_west, U * phi)
+    flux_y = np.zeros_like(V)
+    Vi = V[1:-1]
+    flux_y[1:-1] = np.where(Vi > 0.0, Vi * phi[:-1], Vi * phi[1:])
+    return (shift_x(flux_x, 1) - flux_x) / grid.dx + (flux_y[1:] - flux_y[:-1]) / grid.dy[:, None]
+
+
+def upwind_advection_u(grid: Grid, U: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Upwind d(UU)/dx + d(VU)/dy at the x-faces, shape (ny, nx).
+
+    The control volume of ``U[j, i]`` spans the centres of cells i - 1 and i;
+    its east face is the centre of cell i, its north face the corner
+    (x-face i, y-face j + 1).
+    """
+    u_east = 0.5 * (U + shift_x(U, 1))
+    flux_x = np.where(u_east > 0.0, u_east * U, u_east * shift_x(U, 1))  # at centre i
+    v_corner = 0.5 * (V + shift_x(V, -1))  # (ny + 1, nx), at x-face i, y-face j
+    flux_y = np.zeros_like(V)
+    vc = v_corner[1:-1]
+    flux_y[1:-1] = np.where(vc > 0.0, vc * U[:-1], vc * U[1:])
+    return (flux_x - shift_x(flux_x, -1)) / grid.dx + (flux_y[1:] - flux_y[:-1]) / grid.dy[:, None]
+
+
+def upwind_advection_v(grid: Grid, U: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Upwind d(UV)/dx + d(VV)/dy at the interior y-faces, shape (ny - 1, nx).
+
+    The control volume of ``V[j, i]`` spans the centres of cells j - 1 and j;
+    its x-faces are the corners (x-face i, y-face j) and (x-face i + 1, y-face j).
+    """
+    yc = grid.y_centres[:, None]
+    yf = grid.y_faces[1:-1, None]
+    w = (yf - yc[:-1]) / (yc[1:] - yc[:-1])
+    u_corner = (1.0 - w) * U[:-1] + w * U[1:]  # (ny - 1, nx) at x-face i, y-face j
+    Vi = V[1:-1]
+    flux_x = np.where(u_corner > 0.0, u_corner * shift_x(Vi, -1), u_corner * Vi)
+    v_centre = 0.5 * (V[1:] + V[:-1])  # (ny, nx) at the cell centres
+    flux_y = np.where(v_centre > 0.0, v_centre * V[:-1], v_centre * V[1:])
+    dyc = centre_spacing(grid)
+    return (shift_x(flux_x, 1) - flux_x) / grid.dx + (flux_y[1:] - flux_y[:-1]) / dyc

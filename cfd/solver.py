@@ -1,0 +1,333 @@
+"""Transient and steady solver of the vertically two-dimensional k-epsilon flow.
+
+Equations (DESIGN section 3; Launder & Spalding 1974), Gamma = nu + nu_t:
+
+    dU/dx + dV/dy = 0
+    DU/Dt = g sin(theta) - (1/rho) dP/dx + d/dx(2 Gamma dU/dx) + d/dy(Gamma (dU/dy + dV/dx))
+            + F_x/(rho (1 - C))
+    DV/Dt = -(1/rho) dP/dy + d/dx(Gamma (dU/dy + dV/dx)) + d/dy(2 Gamma dV/dy) + F_y/(rho (1 - C))
+
+and the k and eps equations of :mod:`cfd.kepsilon`, with the wall and
+surface conditions of :mod:`cfd.boundary`; x is periodic.
+
+One step of length dt (finite volumes on the staggered grid of
+:mod:`cfd.state`):
+
+1. U* and V*: diffusion along y implicit (one tridiagonal system per column,
+   the wall stress linearised as c U_1 with c from the old velocity);
+   advection (first-order upwind), diffusion along x, the cross-derivative
+   stresses, the old pressure gradient and the sources explicit.
+2. Incremental projection (Chorin 1968; van Kan 1986): solve
+   lap(phi) = div(u*)/dt directly (FFT along x, see :mod:`cfd.linalg`), then
+   u = u* - dt grad(phi), P += rho phi. The new velocity is divergence-free
+   to round-off; at a steady state phi = 0, so the steady solution is that of
+   the discrete steady equations whatever dt.
+3. k and eps with the new velocity and the old nu_t: diffusion along y
+   implicit, the sources split positively (implicit sinks), k_1 and eps_1 of
+   the wall function imposed in the first cell, eps_surf (damped lid) at the
+   lid face; floors keep k and eps positive and the turbulence length scale
+   C_mu^(3/4) k^(3/2)/eps below kappa times the depth of the domain.
+
+With nx = 1 every x-difference vanishes, V = 0 and P = 0 are kept exactly and
+steps 1-3 are those of the 1DV model of uniform flow; with nx > 1 and
+x-uniform sources the columns stay identical to the 1DV one.
+
+Explicit terms bound dt when nx > 1 (see :meth:`FlowModel.stable_time_step`);
+the 1DV model is unconditionally stable in practice.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from cfd import boundary
+from cfd.config import FlowConfig
+from cfd.grid import Grid
+from cfd.kepsilon import buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
+from cfd.linalg import PoissonSolver, solve_tridiagonal
+from cfd.operators import (centre_spacing, divergence, shift_x, to_interior_y_faces, to_x_faces,
+                           upwind_advection_cells, upwind_advection_u, upwind_advection_v)
+from cfd.state import FlowState, Sources
+
+logger = logging.getLogger(__name__)
+
+K_FLOOR = 1e-10  # [m2/s2]
+EPS_FLOOR = 1e-12  # [m2/s3]
+
+
+def initial_state(grid: Grid, config: FlowConfig) -> FlowState:
+    """A first guess of uniform flow: log-law U, Nezu & Nakagawa (1993) k and eps.
+
+    U = (u*/kappa) ln(30 y/k_s) (at least 0.5 u*), k = 4.78 u*^2 exp(-2 y/h),
+    eps = 9.8 (u*^3/h) (y/h)^(-1/2) exp(-3 y/h), with u* = sqrt(g h i_b),
+    y the height above the bottom of the domain and h its depth.
+    """
+    h = grid.depth - grid.y_bottom
+    u_star = math.sqrt(config.gravity * config.depth * config.slope)
+    y = (grid.y_centres - grid.y_bottom)[:, None] * np.ones((1, grid.nx))
+    kappa = config.constants.kappa
+    U = np.maximum(u_star / kappa * np.log(30.0 * y / config.roughness), 0.5 * u_star)
+    k = 4.78 * u_star**2 * np.exp(-2.0 * y / h)
+    eps = 9.8 * u_star**3 / h * np.sqrt(h / y) * np.exp(-3.0 * y / h)
+    return FlowState(U=U, V=np.zeros((grid.ny + 1, grid.nx)), k=k, eps=eps,
+                     P=np.zeros((grid.ny, grid.nx)), time=0.0)
+
+
+class FlowModel:
+    """The fluid model: a grid, a configuration and the current flow state.
+
+    Parameters
+    ----------
+    grid : Grid
+        Grid; ``grid.depth`` must equal ``config.depth``. A rough-wall bed
+        needs ``grid.y_bottom == 0`` and a first cell centre above k_s/30.
+    config : FlowConfig
+        Flow conditions.
+    state : FlowState, optional
+        Initial state; :func:`initial_state` by default.
+    """
+
+    def __init__(self, grid: Grid, config: FlowConfig, state: FlowState | None = None) -> None:
+        if not math.isclose(grid.depth, config.depth, rel_tol=1e-12):
+            raise ValueError(f"grid.depth = {grid.depth!r} must equal config.depth = {config.depth!r}")
+        y1 = grid.y_centres[0] - grid.y_bottom
+        if config.bed == "rough_wall":
+            if grid.y_bottom != 0.0:
+                raise ValueError(f"grid.y_bottom = {grid.y_bottom!r} is not allowed with "
+                                 "config.bed = 'rough_wall': must be 0")
+            if y1 <= config.roughness / 30.0:
+                raise ValueError(f"first cell centre y_1 = {y1!r} m is not allowed: must be above "
+                                 f"k_s/30 = {config.roughness / 30.0!r} m (use fewer cells or less stretching)")
+        self.grid = grid
+        self.config = config
+        self._y1 = float(y1)
+        self._dy = grid.dy[:, None]
+        self._dyc = centre_spacing(grid)
+        self._two_d = grid.nx > 1
+        self._poisson = PoissonSolver(grid) if self._two_d else None
+        h_domain = grid.depth - grid.y_bottom
+        self._length_max = config.constants.kappa * h_domain
+        self._time_scale = config.depth / config.shear_velocity
+        self._state = initial_state(grid, config)
+        if state is not None:
+            self.set_state(state)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def state(self) -> FlowState:
+        """The current flow state (immutable; replaced, not changed, by a step)."""
+        return self._state
+
+    def set_state(self, state: FlowState) -> None:
+        """Replace the current state by ``state`` (shapes must match the grid)."""
+        if state.shape != (self.grid.ny, self.grid.nx):
+            raise ValueError(f"state has cell shape {state.shape}: must be "
+                             f"{(self.grid.ny, self.grid.nx)} of the grid")
+        self._state = state
+
+    def state_dict(self) -> dict:
+        """Copies of the state fields and time, for a checkpoint."""
+        return self._state.to_dict()
+
+    def load_state_dict(self, data: dict) -> None:
+        """Restore a state saved with :meth:`state_dict`."""
+        self.set_state(FlowState.from_dict(data))
+
+    # ------------------------------------------------------------ wall terms
+    def wall_shear_velocity(self, U1: np.ndarray) -> np.ndarray:
+        """Signed shear velocity of the bed wall function for first-cell velocities ``U1`` [m/s]."""
+        cfg = self.config
+        if cfg.bed == "rough_wall":
+            return boundary.rough_wall_shear_velocity(U1, self._y1, cfg.roughness, cfg.constants.kappa)
+        return boundary.smooth_wall_shear_velocity(U1, self._y1, cfg.viscosity, cfg.constants.kappa)
+
+    def eddy_viscosity(self) -> np.ndarray:
+        """nu_t of the current state at the cells [m2/s]."""
+        return eddy_viscosity(self._state.k, self._state.eps, self.config.constants)
+
+    def stable_time_step(self, cfl: float = 0.5) -> float:
+        """Largest dt for the explicit terms of the current state [s] (inf when nx = 1)."""
+        if not self._two_d:
+            return math.inf
+        s = self._state
+        gamma = self.config.viscosity + float(np.max(self.eddy_viscosity()))
+        rate = (float(np.max(np.abs(s.U))) / self.grid.dx
+                + float(np.max(np.abs(s.V))) / float(np.min(self.grid.dy))
+                + 4.0 * gamma / self.grid.dx**2)
+        return cfl / rate
+
+    # ------------------------------------------------------------------ step
+    def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
+        """Advance the flow by one step of ``dt`` [s] under ``sources`` (clear water if None).
+
+        Returns the new state, which is also ``self.state``.
+        """
+        if not dt > 0.0:
+            raise ValueError(f"dt = {dt!r} is not allowed: must be > 0 s")
+        grid, cfg = self.grid, self.config
+        if sources is None:
+            sources = Sources.zeros(grid)
+        elif sources.C.shape != (grid.ny, grid.nx):
+            raise ValueError(f"sources have shape {sources.C.shape}: must be {(grid.ny, grid.nx)}")
+        s = self._state
+        c = cfg.constants
+        rho, nu = cfg.density, cfg.viscosity
+        dy, dyc, dx = self._dy, self._dyc, grid.dx
+        ny = grid.ny
+
+        nu_t = eddy_viscosity(s.k, s.eps, c)
+        gamma = nu + nu_t
+        fluid_fraction = 1.0 - sources.C
+        f_x = sources.F_x / (rho * fluid_fraction)
+
+        # 1. momentum predictor
+        gamma_corner = to_interior_y_faces(to_x_faces(gamma))  # (ny - 1, nx)
+        u_star_old = self.wall_shear_velocity(s.U[0])
+        c_wall = boundary.wall_drag_coefficient(s.U[0], u_star_old)
+        explicit_u = cfg.gravity * cfg.slope + to_x_faces(f_x)
+        if self._two_d:
+            V_in = s.V[1:-1]
+            dvdx = (V_in - shift_x(V_in, -1)) / dx  # interior corners
+            tau_xx = 2.0 * gamma * (shift_x(s.U, 1) - s.U) / dx
+            flux = np.zeros((ny + 1, grid.nx))
+            flux[1:-1] = gamma_corner * dvdx
+            explicit_u = (explicit_u - (s.P - shift_x(s.P, -1)) / (rho * dx)
+                          + (tau_xx - shift_x(tau_xx, -1)) / dx
+                          + (flux[1:] - flux[:-1]) / dy
+                          - upwind_advection_u(grid, s.U, s.V))
+        alpha = dt * gamma_corner / dyc
+        lower, diag, upper = self._diffusion_rows(alpha, dy)
+        diag[0] += dt * c_wall / dy[0, 0]
+        U_new = solve_tridiagonal(lower, diag, upper, s.U + dt * explicit_u)
+
+        if self._two_d:
+            f_y = sources.F_y / (rho * fluid_fraction)
+            tau_xy = gamma_corner * ((s.U[1:] - s.U[:-1]) / dyc + dvdx)
+            explicit_v = (-(s.P[1:] - s.P[:-1]) / (rho * dyc) + to_interior_y_faces(f_y)
+                          + (shift_x(tau_xy, 1) - tau_xy) / dx
+                          - upwind_advection_v(grid, s.U, s.V))
+            beta = dt * 2.0 * gamma / dy  # (ny, nx) at the cells
+            diag_v = 1.0 + (beta[1:] + beta[:-1]) / dyc
+            V_star = solve_tridiagonal(-beta[:-1] / dyc, diag_v, -beta[1:] / dyc,
+                                       V_in + dt * explicit_v)
+            V_new = np.zeros_like(s.V)
+            V_new[1:-1] = V_star
+            # 2. projection
+            phi = self._poisson.solve(divergence(grid, U_new, V_new) / dt)
+            U_new = U_new - dt * (phi - shift_x(phi, -1)) / dx
+            V_new[1:-1] -= dt * (phi[1:] - phi[:-1]) / dyc
+            P_new = s.P + rho * phi
+        else:
+            V_new, P_new = s.V, s.P
+
+        # 3. turbulence
+        u_star = self.wall_shear_velocity(U_new[0])
+        dudy_wall = boundary.wall_velocity_gradient(u_star, self._y1, c.kappa)
+        P_k = shear_production(grid, U_new, V_new, nu_t, dudy_wall)
+        G = buoyant_production(grid, sources.C, nu_t, cfg)
+        k_exp, k_imp, e_exp, e_imp = turbulence_source_split(s.k, s.eps, P_k, G, sources.S_k, c)
+        k_wall, eps_wall = boundary.wall_turbulence(u_star, self._y1, c)
+        k_wall = np.maximum(k_wall, K_FLOOR)
+        k_new = self._scalar_step(s.k, nu_t, c.sigma_k, k_exp, k_imp, dt, U_new, V_new,
+                                  bottom_value=k_wall, top_value=None)
+        if cfg.surface == "damped":
+            eps_top = boundary.surface_dissipation(s.k[-1], cfg.depth, c)
+        else:
+            eps_top = None
+        eps_wall = np.maximum(eps_wall, c.C_mu**0.75 * k_wall**1.5 / self._length_max)
+        eps_new = self._scalar_step(s.eps, nu_t, c.sigma_eps, e_exp, e_imp, dt, U_new, V_new,
+                                    bottom_value=eps_wall, top_value=eps_top)
+        k_new = np.maximum(k_new, K_FLOOR)
+        eps_new = np.maximum(eps_new, np.maximum(EPS_FLOOR, c.C_mu**0.75 * k_new**1.5 / self._length_max))
+
+        self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=s.time + dt)
+        return self._state
+
+    @staticmethod
+    def _diffusion_rows(alpha: np.ndarray, dy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows of (phi - dt d/dy(D d phi/dy)) with zero flux at both ends; alpha = dt D/dyc at interior faces."""
+        ny = dy.shape[0]
+        nx = alpha.shape[1]
+        below = np.zeros((ny, nx))
+        above = np.zeros((ny, nx))
+        below[1:] = alpha
+        above[:-1] = alpha
+        return -below / dy, 1.0 + (below + above) / dy, -above / dy
+
+    def _scalar_step(self, phi: np.ndarray, nu_t: np.ndarray, sigma: float, explicit: np.ndarray,
+                     implicit: np.ndarray, dt: float, U: np.ndarray, V: np.ndarray,
+                     bottom_value: np.ndarray, top_value: np.ndarray | None) -> np.ndarray:
+        """One step of a k or eps equation; Dirichlet ``bottom_value`` in the first cell,
+        ``top_value`` at the lid face (None: zero flux)."""
+        nu = self.config.viscosity
+        dy, dyc, dx = self._dy, self._dyc, self.grid.dx
+        rhs = phi + dt * explicit
+        if self._two_d:
+            diff_x = nu + to_x_faces(nu_t) / sigma
+            flux_x = diff_x * (phi - shift_x(phi, -1)) / dx
+            rhs = rhs + dt * ((shift_x(flux_x, 1) - flux_x) / dx
+                              - upwind_advection_cells(self.grid, U, V, phi))
+        alpha = dt * (nu + to_interior_y_faces(nu_t) / sigma) / dyc
+        lower, diag, upper = self._diffusion_rows(alpha, dy)
+        diag += dt * implicit
+        if top_value is not None:
+            half = self.grid.depth - self.grid.y_centres[-1]
+            coef = dt * (nu + nu_t[-1] / sigma) / (half * dy[-1, 0])
+            diag[-1] += coef
+            rhs[-1] += coef * top_value
+        diag[0] = 1.0
+        upper[0] = 0.0
+        rhs[0] = bottom_value
+        return solve_tridiagonal(lower, diag, upper, rhs)
+
+    # ---------------------------------------------------------------- steady
+    def solve_steady(self, sources: Sources | None = None, tol: float = 1e-7,
+                     max_steps: int = 5000, dt: float | None = None) -> FlowState:
+        """Iterate to the steady state by pseudo-time stepping.
+
+        Parameters
+        ----------
+        sources : Sources, optional
+            Steady sources (clear water if None).
+        tol : float
+            Convergence threshold on the relative rate of change of U, k and
+            eps per flow time scale h/u*,
+            max |phi_new - phi| / (max |phi_new| dt/(h/u*)).
+        max_steps : int
+            Step limit; a RuntimeError is raised when it is reached.
+        dt : float, optional
+            Pseudo time step [s]; by default it grows geometrically from
+            0.01 h/u* to 5 h/u* when nx = 1, and is half the explicit limit
+            of :meth:`stable_time_step` (at most 0.2 h/u*) when nx > 1.
+
+        Returns
+        -------
+        FlowState
+            The steady state (also ``self.state``); its time is that of the
+            state the iteration started from (pseudo time is not physical).
+        """
+        t0 = self._state.time
+        T = self._time_scale
+        step_dt = 0.01 * T if dt is None else dt
+        residual = math.inf
+        for n in range(1, max_steps + 1):
+            if dt is None and self._two_d:
+                step_dt = min(self.stable_time_step(0.5), 0.2 * T)
+            old = self._state
+            new = self.advance(step_dt, sources)
+            residual = max(
+                float(np.max(np.abs(new.U - old.U)) / np.max(np.abs(new.U))),
+                float(np.max(np.abs(new.k - old.k)) / np.max(new.k)),
+                float(np.max(np.abs(new.eps - old.eps)) / np.max(new.eps)),
+            ) * T / step_dt
+            if residual < tol:
+                logger.info("steady state after %d steps, residual %.3g", n, residual)
+                self._state = FlowState(U=new.U, V=new.V, k=new.k, eps=new.eps, P=new.P, time=t0)
+                return self._state
+            if dt is None and not self._two_d:
+                step_dt = min(step_dt * 1.1, 5.0 * T)
+        raise RuntimeError(f"no steady state after max_steps = {max_steps} steps "
+                           f"(residual {residual:.3g} > tol = {tol})")

@@ -1,0 +1,142 @@
+"""State of the flow and the source fields that drive it.
+
+The grid is staggered (a MAC grid, Harlow & Welch 1965), x periodic:
+
+- ``U`` [m/s], shape (ny, nx): streamwise velocity on the x-faces; ``U[j, i]``
+  sits at x = i dx (the left face of cell i), y = y_centres[j]. Periodicity
+  makes the face of x = L_x the face of x = 0.
+- ``V`` [m/s], shape (ny + 1, nx): bed-normal velocity on the y-faces;
+  ``V[j, i]`` sits at x = x_centres[i], y = y_faces[j]; ``V[0] = V[ny] = 0``
+  (bottom and rigid lid).
+- ``k`` [m2/s2], ``eps`` [m2/s3], ``P`` [Pa], shape (ny, nx): turbulent
+  kinetic energy, its dissipation rate and the pressure (deviation from
+  hydrostatic, periodic in x) at the cell centres.
+
+With nx = 1 the U column is the velocity of the 1DV model and V = 0.
+
+Sources are cell fields, shape (ny, nx):
+
+- ``F_x``, ``F_y`` [N/m3]: mean force per unit volume exerted *on the fluid*
+  by the particles of a cell; the momentum equations receive F/(rho (1 - C)).
+- ``S_k`` [m2/s3]: particle source of turbulent kinetic energy,
+  (<u f_dx> + <v f_dy>)/(rho (1 - C)); it enters the k equation as S_k and the
+  eps equation as (eps/k) S_k (DESIGN section 3).
+- ``C`` [-]: particle volume fraction, in [0, 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cfd.grid import Grid
+
+
+def _frozen_array(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class FlowState:
+    """Flow fields at one instant (see the module docstring for the layout).
+
+    The arrays are read-only copies owned by the state; a solver step makes
+    a new state, so a state held by the caller never goes stale or changes.
+
+    Parameters
+    ----------
+    U : numpy.ndarray
+        Streamwise velocity on the x-faces [m/s], shape (ny, nx).
+    V : numpy.ndarray
+        Bed-normal velocity on the y-faces [m/s], shape (ny + 1, nx).
+    k : numpy.ndarray
+        Turbulent kinetic energy at the cell centres [m2/s2], shape (ny, nx).
+    eps : numpy.ndarray
+        Dissipation rate of k at the cell centres [m2/s3], shape (ny, nx).
+    P : numpy.ndarray
+        Pressure, deviation from hydrostatic, at the cell centres [Pa],
+        shape (ny, nx).
+    time : float
+        Simulated time [s].
+    """
+
+    U: np.ndarray
+    V: np.ndarray
+    k: np.ndarray
+    eps: np.ndarray
+    P: np.ndarray
+    time: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("U", "V", "k", "eps", "P"):
+            object.__setattr__(self, name, _frozen_array(getattr(self, name)))
+        ny, nx = self.U.shape if self.U.ndim == 2 else (0, 0)
+        expected = {"U": (ny, nx), "V": (ny + 1, nx), "k": (ny, nx), "eps": (ny, nx), "P": (ny, nx)}
+        for name, shape in expected.items():
+            a = getattr(self, name)
+            if a.shape != shape or a.ndim != 2:
+                raise ValueError(f"FlowState.{name} has shape {a.shape}: must be {shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"FlowState.{name} holds non-finite values: must be finite")
+        if np.any(self.k <= 0.0) or np.any(self.eps <= 0.0):
+            raise ValueError("FlowState.k and FlowState.eps must be > 0 everywhere")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Cell shape (ny, nx) of the state."""
+        return self.k.shape
+
+    def to_dict(self) -> dict:
+        """Copies of the fields and the time, for checkpoints."""
+        return {"U": self.U.copy(), "V": self.V.copy(), "k": self.k.copy(),
+                "eps": self.eps.copy(), "P": self.P.copy(), "time": float(self.time)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "FlowState":
+        """Inverse of :meth:`to_dict`."""
+        return cls(U=data["U"], V=data["V"], k=data["k"], eps=data["eps"], P=data["P"],
+                   time=float(data["time"]))
+
+
+@dataclass(frozen=True, eq=False)
+class Sources:
+    """Particle source fields on the cells, shape (ny, nx) each.
+
+    Parameters
+    ----------
+    F_x, F_y : numpy.ndarray
+        Force per unit volume exerted on the fluid by the particles [N/m3].
+    S_k : numpy.ndarray
+        Particle source of turbulent kinetic energy [m2/s3].
+    C : numpy.ndarray
+        Particle volume fraction [-], in [0, 1).
+    """
+
+    F_x: np.ndarray
+    F_y: np.ndarray
+    S_k: np.ndarray
+    C: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("F_x", "F_y", "S_k", "C"):
+            object.__setattr__(self, name, _frozen_array(getattr(self, name)))
+        shape = self.C.shape
+        for name in ("F_x", "F_y", "S_k", "C"):
+            a = getattr(self, name)
+            if a.ndim != 2 or a.shape != shape:
+                raise ValueError(f"Sources.{name} has shape {a.shape}: must be 2-D and equal to C's {shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"Sources.{name} holds non-finite values: must be finite")
+        if np.any(self.C < 0.0) or np.any(self.C >= 1.0):
+            raise ValueError(
+                f"Sources.C spans [{self.C.min()}, {self.C.max()}]: must lie in [0, 1)"
+            )
+
+    @classmethod
+    def zeros(cls, grid: Grid) -> "Sources":
+        """Sources of clear water (all fields zero) on ``grid``."""
+        z = np.zeros((grid.ny, grid.nx))
+        return cls(F_x=z, F_y=z, S_k=z, C=z)

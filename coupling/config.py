@@ -1,0 +1,211 @@
+"""Typed configuration of the particle phase, the DEM and the coupling.
+
+One frozen dataclass per concern, checked once at construction; messages name the
+setting, its value and the allowed range (``ConfigError``). SI units throughout.
+The flow's own settings live in ``cfd.config``; ``coupling.case`` composes all of
+them into one case configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+MODELS = ("saltation", "collision")
+DRAG_LAWS = ("reference", "di_felice")
+BED_KINDS = ("fixed", "erodible")
+FLOW_MODES = ("kepsilon", "log_law")
+
+
+class ConfigError(ValueError):
+    """A setting has a value outside its allowed range (the message names it)."""
+
+
+def check(section: str, name: str, value: Any, ok: bool, allowed: str) -> None:
+    """Raise ``ConfigError`` naming ``section.name`` unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{section}.{name} = {value!r} is not allowed: {allowed}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_types(obj: Any, section: str) -> None:
+    """Check each field's value against its annotated type (float, int, bool, str)."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        if kind == "float":
+            check(section, f.name, value, _is_number(value), "must be a finite number")
+        elif kind == "int":
+            check(section, f.name, value, isinstance(value, int) and not isinstance(value, bool),
+                  "must be an integer")
+        elif kind == "bool":
+            check(section, f.name, value, isinstance(value, bool), "must be true or false")
+        elif kind == "str":
+            check(section, f.name, value, isinstance(value, str), "must be a string")
+
+
+@dataclass(frozen=True)
+class ParticleConfig:
+    """The grains and their contacts (DESIGN 4.1, 4.3, 4.4).
+
+    Parameters
+    ----------
+    diameter : float
+        Grain diameter d [m].
+    density : float
+        Grain density sigma [kg/m^3]; must exceed the fluid density.
+    added_mass : float
+        Added-mass coefficient C_M [-].
+    restitution : float
+        Coefficient of restitution e of every contact [-].
+    friction : float
+        Coulomb friction coefficient mu [-].
+    youngs_modulus : float
+        Young's modulus E of the (softened) grains [Pa].
+    poisson_ratio : float
+        Poisson ratio [-].
+    model : str
+        ``saltation`` (mobile grains pass through each other) or ``collision`` (full DEM).
+    drag_law : str
+        ``reference`` (C_D = 0.4 + 24/Re_p) or ``di_felice`` (voidage-corrected).
+    streamwise_gravity : bool
+        Keep the submerged weight along the slope (True) or drop it as the reference
+        equations do (False).
+    """
+
+    diameter: float = 0.005
+    density: float = 2600.0
+    added_mass: float = 0.5
+    restitution: float = 0.8
+    friction: float = 0.4
+    youngs_modulus: float = 5.0e6
+    poisson_ratio: float = 0.25
+    model: str = "saltation"
+    drag_law: str = "reference"
+    streamwise_gravity: bool = True
+
+    def __post_init__(self) -> None:
+        s = "particles"
+        check_types(self, s)
+        check(s, "diameter", self.diameter, 1e-5 <= self.diameter <= 0.05, "must be in [1e-5, 0.05] m")
+        check(s, "density", self.density, 0 < self.density <= 25000, "must be in (0, 25000] kg/m3")
+        check(s, "added_mass", self.added_mass, 0 <= self.added_mass <= 2, "must be in [0, 2]")
+        check(s, "restitution", self.restitution, 0.05 <= self.restitution <= 0.99, "must be in [0.05, 0.99]")
+        check(s, "friction", self.friction, 0 <= self.friction <= 2, "must be in [0, 2]")
+        check(s, "youngs_modulus", self.youngs_modulus, 1e4 <= self.youngs_modulus <= 1e12,
+              "must be in [1e4, 1e12] Pa")
+        check(s, "poisson_ratio", self.poisson_ratio, 0 <= self.poisson_ratio < 0.5, "must be in [0, 0.5)")
+        check(s, "model", self.model, self.model in MODELS, f"must be one of {', '.join(MODELS)}")
+        check(s, "drag_law", self.drag_law, self.drag_law in DRAG_LAWS, f"must be one of {', '.join(DRAG_LAWS)}")
+
+    @property
+    def volume(self) -> float:
+        """Grain volume A_3 d^3 [m^3]."""
+        return math.pi / 6.0 * self.diameter ** 3
+
+    def inertial_density(self, fluid_density: float) -> float:
+        """Density given to the DEM spheres, sigma + C_M rho [kg/m^3]."""
+        return self.density + self.added_mass * fluid_density
+
+
+@dataclass(frozen=True)
+class BedConfig:
+    """The bed (DESIGN 4.3).
+
+    Parameters
+    ----------
+    kind : str
+        ``fixed`` (one frozen random layer) or ``erodible`` (mobile layers on it).
+    crest_offset : float
+        Fluid bed level y = 0 below the crest of the frozen layer, in diameters.
+    erodible_layers : int
+        Layers of mobile grains deposited on the frozen layer (erodible bed only).
+    settle_time : float
+        Simulated time given to each deposition to settle [s].
+    """
+
+    kind: str = "fixed"
+    crest_offset: float = 0.25
+    erodible_layers: int = 3
+    settle_time: float = 0.15
+
+    def __post_init__(self) -> None:
+        s = "bed"
+        check_types(self, s)
+        check(s, "kind", self.kind, self.kind in BED_KINDS, f"must be one of {', '.join(BED_KINDS)}")
+        check(s, "crest_offset", self.crest_offset, 0 <= self.crest_offset <= 1, "must be in [0, 1] diameters")
+        check(s, "erodible_layers", self.erodible_layers, 1 <= self.erodible_layers <= 40, "must be in [1, 40]")
+        check(s, "settle_time", self.settle_time, 0.01 <= self.settle_time <= 10, "must be in [0.01, 10] s")
+
+
+@dataclass(frozen=True)
+class DomainConfig:
+    """The periodic slab shared by both phases (DESIGN 2).
+
+    Parameters
+    ----------
+    length_x : float
+        Streamwise period L_x [m].
+    width : float
+        Spanwise width W of the DEM slab [m].
+    """
+
+    length_x: float = 0.2
+    width: float = 0.06
+
+    def __post_init__(self) -> None:
+        s = "domain"
+        check_types(self, s)
+        check(s, "length_x", self.length_x, 0.005 <= self.length_x <= 50, "must be in [0.005, 50] m")
+        check(s, "width", self.width, 0.005 <= self.width <= 10, "must be in [0.005, 10] m")
+
+
+@dataclass(frozen=True)
+class DemConfig:
+    """Numerical settings of LIGGGHTS.
+
+    Parameters
+    ----------
+    timestep : float
+        DEM time step [s].
+    skin : float
+        Neighbour-list skin, in diameters.
+    thermo_every : int
+        LIGGGHTS thermo output interval [steps].
+    """
+
+    timestep: float = 2.0e-5
+    skin: float = 0.2
+    thermo_every: int = 10000
+
+    def __post_init__(self) -> None:
+        s = "dem"
+        check_types(self, s)
+        check(s, "timestep", self.timestep, 1e-8 <= self.timestep <= 1e-3, "must be in [1e-8, 1e-3] s")
+        check(s, "skin", self.skin, 0.01 <= self.skin <= 2, "must be in [0.01, 2] diameters")
+        check(s, "thermo_every", self.thermo_every, self.thermo_every >= 1, "must be >= 1")
+
+
+def is_prime(n: int) -> bool:
+    if n < 2:
+        return False
+    if n % 2 == 0:
+        return n == 2
+    k = 3
+    while k * k <= n:
+        if n % k == 0:
+            return False
+        k += 2
+    return True
+
+
+def prime_seed(seed: int, salt: int) -> int:
+    """A prime > 10000 derived from a user seed (LIGGGHTS insertion seeds must be primes)."""
+    n = 10007 + (abs(int(seed)) * 7919 + salt * 104729) % 9_000_000
+    while not is_prime(n):
+        n += 1
+    return n

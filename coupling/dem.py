@@ -1,0 +1,354 @@
+"""The particle phase on LIGGGHTS: bed building, the two models, grain supply.
+
+``GranularBed`` renders the templates of ``dem_inputs/`` in the order that keeps
+``fix freeze`` last (it must zero the force of the bed grains after every other
+force fix), builds the fixed rough bed (and the erodible deposit), and gives the
+coupler what it needs each interval: views of the mobile grains, the drag array,
+``run(n)``, adding and removing grains, and the count of grain-grain contacts.
+
+Coordinates: the DEM keeps its own y, with the floor under the frozen layer at
+``y_wall = crest_offset * d - d`` (where the crest would be for grains all resting on
+the floor). Once the bed is built its crest is measured, and the fluid bed level
+y = 0 (DESIGN 2, 4.3) is placed ``crest_offset`` diameters below the measured crest
+-- or, on an erodible bed, at the measured surface of the deposit. ``y_origin`` is
+that level in DEM coordinates: y_fluid = y_dem - y_origin. The rigid lid is placed
+at y_origin + depth.
+
+Atom types: 1 = frozen bed, 2 = mobile grains.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import BedConfig, DemConfig, DomainConfig, ParticleConfig, prime_seed
+from .liggghts import Liggghts
+from .templates import render
+
+log = logging.getLogger(__name__)
+
+BED_TYPE = 1
+MOBILE_TYPE = 2
+# densest monolayer of equal spheres: hexagonal, 2 / (sqrt(3) d^2) per unit area
+HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
+# volume fraction assumed for a freshly poured deposit when sizing it
+POURED_FRACTION = 0.58
+
+
+@dataclass(frozen=True)
+class FluidFacts:
+    """What the DEM needs to know of the fluid (the coupler passes it).
+
+    Parameters
+    ----------
+    slope : float
+        Bed slope i_b = sin(theta) [-].
+    depth : float
+        Water depth h above the bed level [m] (the rigid lid of the DEM sits there).
+    density : float
+        Fluid density rho [kg/m^3].
+    gravity : float
+        Gravitational acceleration g [m/s^2].
+    """
+
+    slope: float
+    depth: float
+    density: float = 1000.0
+    gravity: float = 9.81
+
+
+@dataclass(frozen=True)
+class BedFacts:
+    """Measured facts of the built bed.
+
+    Parameters
+    ----------
+    n_bed : int
+        Frozen grains.
+    crest_level : float
+        Mean top of the frozen grains, y of centre + d/2 [m].
+    packing : float
+        Frozen grains per unit bed area [1/m^2].
+    coverage : float
+        Fraction of the bed area covered by the grains' equatorial discs [-].
+    surface_level : float
+        Level of the top of the bed: crest level (fixed bed) or mean top of the
+        highest grains of the deposit (erodible bed) [m].
+    y_origin : float
+        DEM y of the fluid bed level y = 0 [m].
+    n_deposit : int
+        Mobile grains deposited as erodible bed.
+
+    All levels are DEM coordinates.
+    """
+
+    n_bed: int
+    crest_level: float
+    packing: float
+    coverage: float
+    surface_level: float
+    y_origin: float
+    n_deposit: int = 0
+
+    @property
+    def fluid_bottom(self) -> float:
+        """Bottom of the fluid domain in fluid coordinates: 0 on a fixed bed, the frozen
+        crest (below the deposit) on an erodible bed [m]."""
+        return min(0.0, self.crest_level - self.y_origin) if self.n_deposit else 0.0
+
+
+def gravity_vector(particles: ParticleConfig, fluid: FluidFacts) -> tuple[float, float, float]:
+    """Magnitude and direction of the DEM gravity (DESIGN 4.1).
+
+    The spheres carry the inertial density sigma + C_M rho; gravity is scaled to
+    g (sigma - rho) / (sigma + C_M rho) so that the force is the submerged weight.
+    Returns ``(magnitude, ex, ey)``; the direction is (sin theta, -cos theta) or,
+    without the streamwise component, (0, -1) with magnitude times cos theta.
+    """
+    rho_inertial = particles.inertial_density(fluid.density)
+    g_eff = fluid.gravity * (particles.density - fluid.density) / rho_inertial
+    sin_t = fluid.slope
+    cos_t = math.sqrt(1.0 - sin_t * sin_t)
+    if particles.streamwise_gravity:
+        return g_eff, sin_t, -cos_t
+    return g_eff * cos_t, 0.0, -1.0
+
+
+class GranularBed:
+    """The DEM side of a bedload run, on one LIGGGHTS instance.
+
+    Parameters
+    ----------
+    lmp : Liggghts
+        An open instance (serial or MPI).
+    particles, bed, domain, dem : configuration
+    fluid : FluidFacts
+    seed : int
+        Seed of the random bed packing and grain placement.
+    """
+
+    def __init__(self, lmp: Liggghts, particles: ParticleConfig, bed: BedConfig,
+                 domain: DomainConfig, dem: DemConfig, fluid: FluidFacts, seed: int = 1):
+        if particles.density <= fluid.density:
+            raise ValueError(f"particles.density = {particles.density} must exceed the fluid density "
+                             f"{fluid.density} kg/m3 (grains must sink)")
+        if bed.kind == "erodible" and particles.model != "collision":
+            raise ValueError("bed.kind = 'erodible' needs particles.model = 'collision' "
+                             "(an erodible bed is a granular deposit)")
+        self.lmp = lmp
+        self.particles = particles
+        self.bed = bed
+        self.domain = domain
+        self.dem = dem
+        self.fluid = fluid
+        self.seed = int(seed)
+        d = particles.diameter
+        self.radius = 0.5 * d
+        self.y_wall = bed.crest_offset * d - d
+        area = domain.length_x * domain.width
+        self.deposit_count = int(round(bed.erodible_layers * 0.85 * HEX_MONOLAYER * area / d ** 2))
+        thickness = self.deposit_count * particles.volume / (POURED_FRACTION * area)
+        if bed.kind == "erodible" and thickness > 0.5 * fluid.depth:
+            raise ValueError(f"bed.erodible_layers = {bed.erodible_layers} gives a deposit {thickness:.4f} m "
+                             f"thick, more than half the depth {fluid.depth} m")
+        self.deposit_fill = (self.y_wall + 1.2 * d, self.y_wall + 1.2 * d + 2.0 * thickness + 2 * d)
+        deposit_top = self.deposit_fill[1] if bed.kind == "erodible" else self.y_wall + d
+        self.y_high = max(deposit_top, self.y_wall + d + thickness * (bed.kind == "erodible")
+                          + fluid.depth) + 2 * d
+        self.y_origin = 0.0
+        self.inertial_density = particles.inertial_density(fluid.density)
+        self.facts: BedFacts | None = None
+        self.rng = np.random.default_rng(self.seed)
+
+    # -- building ----------------------------------------------------------------
+    def build(self) -> BedFacts:
+        """Create the box, build the bed, set gravity, drag hook, integration and model."""
+        p, d = self.particles, self.particles.diameter
+        g_mag, gx, gy = gravity_vector(p, self.fluid)
+        area = self.domain.length_x * self.domain.width
+        steps = max(1, int(round(self.bed.settle_time / self.dem.timestep)))
+        nprocs = 1 if self.lmp.comm is None else self.lmp.comm.Get_size()
+        self.lmp.commands(render(
+            "common", processors="* 1 *" if nprocs > 1 else "1 1 1",
+            length_x=self.domain.length_x, width=self.domain.width,
+            y_low=self.y_wall - 0.01 * d, y_high=self.y_high,
+            skin=self.dem.skin * d, youngs_modulus=p.youngs_modulus, poisson_ratio=p.poisson_ratio,
+            restitution=p.restitution, friction=p.friction, dem_timestep=self.dem.timestep,
+            y_wall=self.y_wall, thermo_every=self.dem.thermo_every))
+        n_insert = int(math.ceil(1.15 * HEX_MONOLAYER * area / d ** 2))
+        self.lmp.commands(render(
+            "bed_fixed", length_x=self.domain.length_x, width=self.domain.width,
+            y_wall=self.y_wall, y_fill_top=self.y_wall + 3.0 * d, y_high=self.y_high,
+            y_second_layer=self.y_wall + 0.8 * d, radius=self.radius, bed_density=p.density,
+            n_insert=n_insert, gravity=self.fluid.gravity, settle_steps=steps,
+            seed_template=prime_seed(self.seed, 1), seed_distribution=prime_seed(self.seed, 2),
+            seed_insert=prime_seed(self.seed, 3)))
+        self.lmp.commands(render("drag_hook"))
+        self.lmp.commands(render("gravity", gravity_magnitude=g_mag, gravity_x=gx, gravity_y=gy))
+        self.lmp.commands(render("integrate"))
+        self.lmp.commands(render(f"model_{p.model}"))
+        self.lmp.commands(render("contacts"))
+        n_deposit = 0
+        if self.bed.kind == "erodible":
+            n_deposit = self._deposit(area, steps)
+        self.facts = self.measure_bed(n_deposit)
+        self.y_origin = self.facts.y_origin
+        self.lmp.commands(render("lid", y_lid=self.y_origin + self.fluid.depth))
+        self.lmp.command("run 0")
+        log.info("bed built: %d frozen grains, crest %.5f m, %.0f grains/m2 (coverage %.3f), %d deposited",
+                 self.facts.n_bed, self.facts.crest_level, self.facts.packing, self.facts.coverage, n_deposit)
+        return self.facts
+
+    def _deposit(self, area: float, steps: int) -> int:
+        n = self.deposit_count
+        bottom, top = self.deposit_fill
+        self.lmp.commands(render(
+            "bed_erodible", length_x=self.domain.length_x, width=self.domain.width,
+            y_fill_bottom=bottom, y_fill_top=top, radius=self.radius,
+            mobile_density=self.inertial_density, n_insert=n, settle_steps=steps,
+            seed_template=prime_seed(self.seed, 4), seed_distribution=prime_seed(self.seed, 5),
+            seed_insert=prime_seed(self.seed, 6)))
+        return int(np.sum(self.lmp.atom_array("type") == MOBILE_TYPE))
+
+    def measure_bed(self, n_deposit: int = 0) -> BedFacts:
+        """Crest level, packing and coverage of the frozen layer (local atoms, reduced on MPI)."""
+        types = self.lmp.atom_array("type")
+        y = self.lmp.atom_array("x")[:, 1]
+        bed = types == BED_TYPE
+        n_bed = self._sum(float(bed.sum()))
+        crest = self._sum(float(np.sum(y[bed] + self.radius))) / max(n_bed, 1)
+        mobile = types == MOBILE_TYPE
+        if n_deposit:
+            top = np.sort(y[mobile])[-max(1, int(0.1 * mobile.sum())):]
+            surface = float(np.mean(top) + self.radius)
+        else:
+            surface = crest
+        area = self.domain.length_x * self.domain.width
+        packing = n_bed / area
+        coverage = packing * math.pi / 4.0 * self.particles.diameter ** 2
+        y_origin = surface if n_deposit else crest - self.bed.crest_offset * self.particles.diameter
+        return BedFacts(int(n_bed), crest, packing, coverage, surface, y_origin, int(n_deposit))
+
+    def _sum(self, value: float) -> float:
+        if self.lmp.comm is None:
+            return value
+        from mpi4py import MPI
+        return self.lmp.comm.allreduce(value, op=MPI.SUM)
+
+    # -- running -----------------------------------------------------------------
+    def run(self, steps: int, setup: bool = False) -> None:
+        """Advance ``steps`` DEM steps; ``setup`` re-runs the setup (needed after creating atoms).
+
+        Without setup, velocity-Verlet's first half-kick uses the force of the previous
+        step: the drag written now acts (steps - 1/2) steps, the previous one 1/2 step.
+        """
+        self.lmp.command(f"run {int(steps)} pre {'yes' if setup else 'no'} post no")
+
+    @property
+    def time_per_step(self) -> float:
+        return self.dem.timestep
+
+    def mobile_count(self) -> int:
+        return int(self._sum(float(np.sum(self.lmp.atom_array("type") == MOBILE_TYPE))))
+
+    # -- grain supply ------------------------------------------------------------
+    def add_grains(self, n: int, y_range: tuple[float, float] | None = None,
+                   velocity_x: float = 0.0) -> int:
+        """Create ``n`` mobile grains at random places in the flow, clear of every other grain.
+
+        Placement is chosen on rank 0 from this object's generator and is the same on
+        every rank. Returns the number created (fewer if no room was found).
+        """
+        if n <= 0:
+            return 0
+        d = self.particles.diameter
+        top = self.y_origin + self.fluid.depth - d
+        lo, hi = y_range or (self.facts.surface_level + 0.6 * d, min(top, self.facts.surface_level + 6 * d))
+        existing = self._all_positions()
+        chosen = []
+        attempts = 0
+        while len(chosen) < n and attempts < 200 * n:
+            attempts += 1
+            cand = np.array([self.rng.uniform(0, self.domain.length_x), self.rng.uniform(lo, hi),
+                             self.rng.uniform(0, self.domain.width)])
+            pts = np.vstack([existing] + [np.array(chosen)] if chosen else [existing])
+            if pts.size:
+                delta = pts - cand
+                delta[:, 0] -= self.domain.length_x * np.round(delta[:, 0] / self.domain.length_x)
+                delta[:, 2] -= self.domain.width * np.round(delta[:, 2] / self.domain.width)
+                if np.min(np.einsum("ij,ij->i", delta, delta)) < (1.02 * d) ** 2:
+                    continue
+            chosen.append(cand)
+        if self.lmp.comm is not None:
+            chosen = self.lmp.comm.bcast(chosen, root=0)
+        for x, y, z in chosen:
+            self.lmp.command(f"create_atoms {MOBILE_TYPE} single {float(x)!r} {float(y)!r} {float(z)!r} units box")
+        if chosen:
+            self.lmp.command(f"set type {MOBILE_TYPE} diameter {self.particles.diameter!r}")
+            self.lmp.command(f"set type {MOBILE_TYPE} density {self.inertial_density!r}")
+            if velocity_x:
+                ids = self.lmp.atom_array("id")
+                newest = ids > (self.max_id() - len(chosen))
+                self.lmp.atom_array("v")[newest, 0] = velocity_x
+        return len(chosen)
+
+    def remove_grains(self, n: int) -> int:
+        """Delete ``n`` mobile grains chosen at random; returns the number deleted."""
+        if n <= 0:
+            return 0
+        ids = self._all_mobile_ids()
+        if not len(ids):
+            return 0
+        pick = self.rng.choice(ids, size=min(n, len(ids)), replace=False)
+        if self.lmp.comm is not None:
+            pick = self.lmp.comm.bcast(pick, root=0)
+        for start in range(0, len(pick), 200):
+            chunk = " ".join(str(int(i)) for i in pick[start:start + 200])
+            self.lmp.command(f"group gone id {chunk}")
+        self.lmp.command("delete_atoms group gone compress no")
+        self.lmp.command("group gone delete")
+        return len(pick)
+
+    def max_id(self) -> int:
+        ids = self.lmp.atom_array("id")
+        local = int(ids.max()) if len(ids) else 0
+        if self.lmp.comm is None:
+            return local
+        from mpi4py import MPI
+        return self.lmp.comm.allreduce(local, op=MPI.MAX)
+
+    def _all_positions(self) -> np.ndarray:
+        x = self.lmp.atom_array("x").copy()
+        if self.lmp.comm is None:
+            return x
+        return np.vstack(self.lmp.comm.allgather(x))
+
+    def _all_mobile_ids(self) -> np.ndarray:
+        ids = self.lmp.atom_array("id")[self.lmp.atom_array("type") == MOBILE_TYPE].copy()
+        if self.lmp.comm is None:
+            return np.sort(ids)
+        return np.sort(np.concatenate(self.lmp.comm.allgather(ids)))
+
+    # -- contacts ----------------------------------------------------------------
+    def grain_contacts(self) -> int:
+        """Number of mobile-mobile contacts with a non-zero force, from the engine.
+
+        ``compute contact/atom/gran`` counts each grain's interacting neighbours; with
+        bed-bed pairs excluded, mobile-mobile contacts = (sum over mobile - sum over bed) / 2.
+        """
+        self.lmp.command("run 0 pre no post no")  # make the per-atom compute current
+        ptr = self.lmp.lib.lammps_extract_compute(self.lmp.handle, b"contacts", 1, 1)
+        n = self.lmp.nlocal
+        if not ptr or n == 0:
+            counts = np.zeros(n)
+        else:
+            import ctypes
+            counts = np.ctypeslib.as_array(ctypes.cast(ptr, ctypes.POINTER(ctypes.c_double)), shape=(n,))
+        types = self.lmp.atom_array("type")
+        mobile_sum = self._sum(float(counts[types == MOBILE_TYPE].sum()))
+        bed_sum = self._sum(float(counts[types == BED_TYPE].sum()))
+        return int(round((mobile_sum - bed_sum) / 2.0))

@@ -1,0 +1,240 @@
+"""Fluid drag on single grains and the still-water terminal velocity.
+
+Drag force on a sphere of diameter d in a fluid of density rho and kinematic
+viscosity nu (DESIGN §4.1, Yeganeh-Bakhtiary, Gotoh & Sakai 2000)::
+
+    F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r,    A_2 = pi/4,
+    C_D = C_Dinf + 24 / Re_p,               C_Dinf = 0.4,   Re_p = |u_r| d / nu,
+
+with u_r = U + u' - u_p the velocity of the fluid relative to the grain.
+Substituting C_D gives the form used here, which has no division by Re_p::
+
+    F_D = (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu / d) u_r
+        = (pi/8) rho C_Dinf d^2 |u_r| u_r + 3 pi rho nu d u_r,
+
+so the force is finite at u_r = 0 and tends to the Stokes drag 3 pi mu d u_r
+(mu = rho nu) as Re_p -> 0. (The appendix of the reference paper squares the
+relative velocity once too often in its force equations; the form above is the
+dimensionally correct one, DESIGN §3.)
+
+Voidage correction for dense layers, Di Felice (1994)::
+
+    F_D = F_single(u_r) * eps^(-chi),    eps = 1 - C,
+    chi = 3.7 - 0.65 exp(-(1.5 - log10 Re_p)^2 / 2).
+
+Choices made here, so that the two laws differ only by the voidage factor:
+
+* F_single is the reference single-particle law above (Di Felice used the
+  Dallavalle coefficient C_D = (0.63 + 4.8 Re_p^(-1/2))^2; the reference model's
+  C_D is kept so that the saltation and sheet-flow runs share one drag law).
+* u_r is the interstitial relative velocity (the fluid velocity of the RANS
+  model is the interstitial one) and Re_p = |u_r| d / nu is built from it. The
+  form written with the superficial velocity eps u_r carries an extra factor
+  eps^2 in F and eps in Re_p; it is not used. With C = 0 (eps = 1) the law is
+  identical to the single-particle law.
+* chi is evaluated at the same Re_p; as Re_p -> 0, chi -> 3.7.
+
+References
+----------
+Di Felice, R. (1994). The voidage function for fluid-particle interaction
+systems. Int. J. Multiphase Flow 20(1), 153-159.
+
+Yeganeh-Bakhtiary, A., Gotoh, H. & Sakai, T. (2000). Applicability of
+Euler-Lagrange coupling multiphase-flow model to bed-load transport under high
+bottom shear. J. Hydraulic Research 38(5), 389-398.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+#: Frontal area coefficient A_2 = pi/4 and volume coefficient A_3 = pi/6 of a sphere.
+A_2 = np.pi / 4.0
+A_3 = np.pi / 6.0
+
+#: Names of the implemented drag laws.
+DRAG_LAW_NAMES = ("reference", "di_felice")
+
+
+@dataclass(frozen=True)
+class DragLaw:
+    """Choice of drag law.
+
+    Parameters
+    ----------
+    name : str
+        ``"reference"``: C_D = C_Dinf + 24/Re_p on an isolated grain.
+        ``"di_felice"``: the reference law times the Di Felice (1994) voidage
+        factor (1 - C)^(-chi); needs the voidage at each grain.
+    c_d_infinity : float
+        Drag coefficient at high Reynolds number C_Dinf [-], default 0.4.
+    """
+
+    name: str = "reference"
+    c_d_infinity: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.name not in DRAG_LAW_NAMES:
+            raise ValueError(
+                f"drag law name = {self.name!r} is not allowed: must be one of {DRAG_LAW_NAMES}"
+            )
+        if not (np.isfinite(self.c_d_infinity) and self.c_d_infinity >= 0.0):
+            raise ValueError(
+                f"drag law c_d_infinity = {self.c_d_infinity!r} is not allowed: must be >= 0"
+            )
+
+    @classmethod
+    def coerce(cls, law: "DragLaw | str") -> "DragLaw":
+        """Return ``law`` as a `DragLaw` (a name gives the default coefficients)."""
+        if isinstance(law, DragLaw):
+            return law
+        if isinstance(law, str):
+            return cls(name=law)
+        raise TypeError(f"drag law must be a DragLaw or one of {DRAG_LAW_NAMES}, got {law!r}")
+
+
+def reference_drag_coefficient(re_p, c_d_infinity: float = 0.4):
+    """Drag coefficient of the reference model C_D = C_Dinf + 24/Re_p.
+
+    Parameters
+    ----------
+    re_p : float or ndarray
+        Particle Reynolds number |u_r| d / nu [-], >= 0.
+    c_d_infinity : float
+        High-Reynolds-number limit C_Dinf [-].
+
+    Returns
+    -------
+    float or ndarray
+        C_D [-]; ``inf`` where Re_p = 0 (no warning). The force itself is
+        finite there: `drag_force` never forms C_D, it uses C_D Re_p, which
+        tends to 24.
+    """
+    re_p = np.asarray(re_p, dtype=float)
+    with np.errstate(divide="ignore"):
+        c_d = c_d_infinity + 24.0 / re_p
+    return c_d[()] if c_d.ndim == 0 else c_d
+
+
+def di_felice_exponent(re_p):
+    """Exponent chi = 3.7 - 0.65 exp(-(1.5 - log10 Re_p)^2 / 2) of Di Felice (1994).
+
+    Parameters
+    ----------
+    re_p : float or ndarray
+        Particle Reynolds number [-], >= 0.
+
+    Returns
+    -------
+    float or ndarray
+        chi [-], between 3.05 and 3.7; 3.7 at Re_p = 0.
+    """
+    re_p = np.asarray(re_p, dtype=float)
+    with np.errstate(divide="ignore"):
+        log_re = np.log10(re_p)
+    chi = 3.7 - 0.65 * np.exp(-0.5 * (1.5 - log_re) ** 2)
+    return chi[()] if chi.ndim == 0 else chi
+
+
+def drag_force(u_rel, diameter, density, viscosity, law: DragLaw | str = "reference", voidage=None):
+    """Drag force on each grain.
+
+    Parameters
+    ----------
+    u_rel : ndarray, shape (n, 2)
+        Velocity of the fluid relative to the grain u_r = U + u' - u_p [m/s].
+    diameter : float or ndarray, shape (n,)
+        Grain diameter d [m].
+    density : float
+        Fluid density rho [kg/m^3].
+    viscosity : float
+        Kinematic viscosity of the fluid nu [m^2/s].
+    law : DragLaw or str
+        ``"reference"`` or ``"di_felice"`` (see the module docstring).
+    voidage : float or ndarray, shape (n,), optional
+        Fluid volume fraction at the grain eps = 1 - C [-], in (0, 1]. Required
+        by ``"di_felice"``, ignored by ``"reference"``.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Drag force on the grains F_D [N] (a new array). The force on the fluid
+        is minus this.
+    """
+    law = DragLaw.coerce(law)
+    u_rel = np.asarray(u_rel, dtype=float)
+    if u_rel.ndim != 2 or u_rel.shape[1] != 2:
+        raise ValueError(f"u_rel must have shape (n, 2), got {u_rel.shape}")
+    d = np.asarray(diameter, dtype=float)
+    speed = np.hypot(u_rel[:, 0], u_rel[:, 1])
+    # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
+    coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
+    if law.name == "di_felice":
+        if voidage is None:
+            raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+        eps = np.asarray(voidage, dtype=float)
+        if np.any(~(eps > 0.0)) or np.any(eps > 1.0):
+            raise ValueError("voidage must lie in (0, 1] at every grain")
+        chi = di_felice_exponent(speed * d / viscosity)
+        coefficient = coefficient * eps ** (-chi)
+    return coefficient[:, None] * u_rel
+
+
+def terminal_velocity(diameter: float, density_ratio: float, density: float, viscosity: float,
+                      gravity: float, law: DragLaw | str = "reference", voidage: float = 1.0) -> float:
+    """Terminal settling velocity of a single grain in still water.
+
+    Solves the force balance (sigma - rho) A_3 d^3 g = |F_D(w)| for the settling
+    speed w with Brent's method (scipy.optimize.brentq).
+
+    Parameters
+    ----------
+    diameter : float
+        Grain diameter d [m].
+    density_ratio : float
+        sigma / rho [-], > 1.
+    density : float
+        Fluid density rho [kg/m^3].
+    viscosity : float
+        Kinematic viscosity nu [m^2/s].
+    gravity : float
+        Gravitational acceleration g [m/s^2].
+    law : DragLaw or str
+        Drag law.
+    voidage : float
+        Fluid volume fraction around the grain, used by ``"di_felice"``; 1 for
+        an isolated grain (the default).
+
+    Returns
+    -------
+    float
+        Settling speed w [m/s], > 0.
+    """
+    checks = [
+        ("diameter", diameter, diameter > 0.0, "> 0 m"),
+        ("density_ratio", density_ratio, density_ratio > 1.0, "> 1"),
+        ("density", density, density > 0.0, "> 0 kg/m^3"),
+        ("viscosity", viscosity, viscosity > 0.0, "> 0 m^2/s"),
+        ("gravity", gravity, gravity > 0.0, "> 0 m/s^2"),
+        ("voidage", voidage, 0.0 < voidage <= 1.0, "in (0, 1]"),
+    ]
+    for name, value, ok, allowed in checks:
+        if not ok:
+            raise ValueError(f"terminal_velocity: {name} = {value!r} is not allowed: must be {allowed}")
+    law = DragLaw.coerce(law)
+    weight = (density_ratio - 1.0) * density * A_3 * diameter**3 * gravity
+    voidage_arr = np.array([voidage])
+
+    def imbalance(w: float) -> float:
+        force = drag_force(np.array([[0.0, w]]), diameter, density, viscosity, law, voidage_arr)
+        return force[0, 1] - weight
+
+    # Each of the two drag terms alone bounds w from above; the voidage factor only adds drag.
+    w_stokes = weight / (3.0 * np.pi * density * viscosity * diameter)
+    upper = w_stokes
+    if law.c_d_infinity > 0.0:
+        upper = min(upper, np.sqrt(weight / (0.5 * density * law.c_d_infinity * A_2 * diameter**2)))
+    return float(brentq(imbalance, 0.0, 1.01 * upper, xtol=1e-14, rtol=1e-13))

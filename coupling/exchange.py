@@ -1,0 +1,447 @@
+"""Exchange of fields between the fluid cells and the grains.
+
+Fluid to grains (interpolation, DESIGN §5 step 2)
+    Bilinear interpolation from the cell centres (x_i, y_j) of `cfd.grid.Grid`::
+
+        f(x, y) = sum over the 4 surrounding centres of w_x w_y f[j, i],
+        w_x = 1 - |x - x_i| / dx,   w_y = 1 - |y - y_j| / (y_{j+1} - y_j),
+
+    periodic in x (the centres x_{nx-1} and x_0 + L_x are neighbours across the
+    seam; positions are wrapped with x mod L_x) and clamped in y: below the first
+    centre y_1 and above the last one a grain sees the first/last row.
+
+    Rough-wall log law below the first centre (optional, for the mean
+    streamwise velocity over a fixed rough bed, DESIGN §3.1)::
+
+        U(y) = U_1 ln(30 y / k_s) / ln(30 y_1 / k_s)   for k_s/30 < y < y_1,
+        U(y) = 0                                        for y <= k_s/30,
+
+    with U_1 the value interpolated along x on the first row of centres. It is
+    the profile the wall function assumes between the bed and y_1, so a grain
+    resting in the bed (y <= k_s/30, the virtual origin of the log law) sees no
+    mean flow. Only U is corrected by default; V, k, eps, nu_t and dU/dy keep
+    the clamped first-row values.
+
+Grains to fluid (projection, DESIGN §5 step 5)
+    A per-grain quantity q_p (a drag force, a grain volume, a turbulence source)
+    is shared among the cells with weights W_p[j, i] = X_p(i) Y_p(j) that sum to
+    one for every grain, so that the sum over cells of the projected field
+    equals the sum over grains of q_p to round-off::
+
+        Q[j, i] = sum_p X_p(i) Y_p(j) q_p.
+
+    * X_p: overlap of a top-hat of width w_x = max(dx, d) centred on the grain
+      with the periodic cells, divided by w_x. With w_x = dx this is the
+      cloud-in-cell kernel, the transpose of the linear interpolation above;
+      when grains are larger than cells it smooths over one diameter. The
+      weights are differences of the top-hat's cumulative distribution at the
+      faces, so they telescope to 1.
+    * Y_p: overlap of [y - d/2, y + d/2] with the cells, divided by d, i.e. a
+      smoothing over one diameter (the vertical extent of the grain). A fixed
+      width keeps the weights continuous in y on stretched grids, where a width
+      tied to the local cell height would jump at every face. The part of the
+      interval below ``grid.y_bottom`` is folded into the first cell and the
+      part above ``grid.depth`` into the last one, so nothing is lost at the bed
+      or at the lid. With lo/hi the ends of the interval in cells j_lo <= j_hi::
+
+          Y(j_lo) = (y_{j_lo+1} - lo)/d,   Y(j_hi) = (hi - y_{j_hi})/d,
+          Y(j)    = dy_j/d  for j_lo < j < j_hi,
+
+      (when j_lo = j_hi the two end terms and -dy_j/d add up to 1). The middle
+      cells are accumulated as a difference array (+1/d at j_lo + 1, -1/d at
+      j_hi) summed along y afterwards, so the cost does not grow with d/dy.
+
+    `project_to_cells` returns cell totals; the caller divides by the cell
+    volumes ``grid.volumes(W)`` to obtain densities.
+
+Implementation: both stencils are stored as sparse matrices (scipy.sparse), so
+that applying them to several fields or several per-grain columns is one
+sparse product. There is no loop over grains.
+
+References
+----------
+Hockney, R. W. & Eastwood, J. W. (1988). Computer Simulation Using Particles,
+ch. 5 (cloud-in-cell assignment and interpolation). Adam Hilger.
+
+Yeganeh-Bakhtiary, A., Gotoh, H. & Sakai, T. (2000). Applicability of
+Euler-Lagrange coupling multiphase-flow model to bed-load transport under high
+bottom shear. J. Hydraulic Research 38(5), 389-398 (wall function, log law).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sparse
+
+from cfd.grid import Grid
+
+# Largest lookup table used to locate grains among the y faces/centres; beyond it
+# (extremely stretched grids) the location falls back to a binary search.
+_MAX_TABLE = 1 << 16
+
+
+@dataclass(frozen=True)
+class _Locator:
+    """Fast search of a strictly increasing array: index of the last point <= y.
+
+    A uniform table of bin width h = (smallest gap)/2 gives a first guess that
+    is at most one off (also under round-off in the bin number), corrected by one
+    comparison down and one up. About five times faster than np.searchsorted
+    for unsorted queries.
+    """
+
+    points: np.ndarray
+    upper: np.ndarray  # points followed by +inf
+    table: np.ndarray | None
+    inv_h: float
+
+    @classmethod
+    def build(cls, points: np.ndarray) -> "_Locator":
+        points = np.asarray(points, dtype=float)
+        h = 0.5 * np.min(np.diff(points))
+        n_bins = int((points[-1] - points[0]) / h) + 2
+        table = None
+        if n_bins <= _MAX_TABLE:
+            starts = points[0] + h * np.arange(n_bins)
+            table = np.searchsorted(points, starts, side="right") - 1
+            np.clip(table, 0, points.size - 1, out=table)
+        return cls(points=points, upper=np.append(points, np.inf), table=table, inv_h=1.0 / h)
+
+    def last_below(self, y: np.ndarray) -> np.ndarray:
+        """Index j of the last point with points[j] <= y; -1 below the first point."""
+        if self.table is None:
+            return np.searchsorted(self.points, y, side="right") - 1
+        b = (y - self.points[0]) * self.inv_h
+        np.clip(b, 0.0, self.table.size - 1, out=b)
+        j = self.table[b.astype(np.intp)]
+        j -= self.points[j] > y
+        j += self.upper[j + 1] <= y
+        return j
+
+
+@lru_cache(maxsize=16)
+def _locators(grid: Grid) -> tuple[_Locator, _Locator]:
+    """Locators of the y faces and y centres of a grid (cached: grids are immutable)."""
+    return _Locator.build(grid.y_faces), _Locator.build(grid.y_centres)
+
+
+def _check_positions(x, y) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if x.ndim != 1 or x.shape != y.shape:
+        raise ValueError(f"x and y must be 1-D arrays of the same length, got {x.shape} and {y.shape}")
+    return x, y
+
+
+def _check_field(grid: Grid, field, name: str = "field") -> np.ndarray:
+    field = np.asarray(field, dtype=float)
+    if field.shape != (grid.ny, grid.nx):
+        raise ValueError(f"{name} must have shape (ny, nx) = {(grid.ny, grid.nx)}, got {field.shape}")
+    return field
+
+
+def _wrap_x(grid: Grid, x: np.ndarray) -> np.ndarray:
+    """x - L floor(x/L), in [0, L]; L itself can appear by round-off and is handled by the callers."""
+    return x - grid.length_x * np.floor(x * (1.0 / grid.length_x))
+
+
+@dataclass(frozen=True)
+class BilinearWeights:
+    """Interpolation stencil of a set of grains, built once and applied to many fields.
+
+    Attributes
+    ----------
+    matrix : scipy.sparse.csr_array, shape (n, ny * nx)
+        Row p holds the four bilinear weights of grain p on the flattened cell
+        index ``j * nx + i``; every row sums to 1.
+    y : ndarray, shape (n,)
+        Bed-normal positions of the grains [m] (for the log-law correction).
+    """
+
+    matrix: sparse.csr_array
+    y: np.ndarray
+
+    def apply(self, field: np.ndarray) -> np.ndarray:
+        """Interpolate a cell field (ny, nx), or a stack (ny, nx, m), to the grains.
+
+        Returns a new array of shape (n,) or (n, m).
+        """
+        field = np.asarray(field, dtype=float)
+        return self.matrix @ field.reshape((self.matrix.shape[1],) + field.shape[2:])
+
+
+def bilinear_weights(grid: Grid, x, y) -> BilinearWeights:
+    """Bilinear interpolation weights from the cell centres to the grains.
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid.
+    x, y : ndarray, shape (n,)
+        Grain centres [m]; x is wrapped periodically, y is clamped to the first
+        and last row of centres.
+
+    Returns
+    -------
+    BilinearWeights
+        Stencil to apply to any number of cell fields.
+    """
+    x, y = _check_positions(x, y)
+    n, nx = x.size, grid.nx
+    # Position in units of dx from the first centre; its floor is the western centre,
+    # -1 meaning the last centre seen across the periodic seam.
+    s = _wrap_x(grid, x) * (1.0 / grid.dx) - 0.5
+    i_floor = np.floor(s)
+    w_east = s - i_floor
+    i_west = i_floor.astype(np.intp)
+    i_west += nx * (i_west < 0)
+    i_east = i_west + 1
+    i_east -= nx * (i_east >= nx)
+
+    yc = grid.y_centres
+    j_south = _locators(grid)[1].last_below(y)
+    np.clip(j_south, 0, grid.ny - 2, out=j_south)
+    w_north = (y - yc[j_south]) / (yc[j_south + 1] - yc[j_south])
+    np.clip(w_north, 0.0, 1.0, out=w_north)
+
+    index = np.empty((n, 4), dtype=np.intp)
+    weight = np.empty((n, 4))
+    row_s = j_south * nx
+    np.add(row_s, i_west, out=index[:, 0])
+    np.add(row_s, i_east, out=index[:, 1])
+    np.add(index[:, 0], nx, out=index[:, 2])
+    np.add(index[:, 1], nx, out=index[:, 3])
+    w_west = 1.0 - w_east
+    w_south = 1.0 - w_north
+    np.multiply(w_west, w_south, out=weight[:, 0])
+    np.multiply(w_east, w_south, out=weight[:, 1])
+    np.multiply(w_west, w_north, out=weight[:, 2])
+    np.multiply(w_east, w_north, out=weight[:, 3])
+    matrix = sparse.csr_array((weight.ravel(), index.ravel(), np.arange(0, 4 * n + 1, 4)),
+                              shape=(n, grid.ny * nx))
+    return BilinearWeights(matrix=matrix, y=y)
+
+
+def log_law_factor(grid: Grid, y, roughness: float) -> np.ndarray:
+    """Ratio U(y)/U_1 of the rough-wall log law below the first cell centre.
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid; its first centre y_1 must lie above k_s/30.
+    y : ndarray, shape (n,)
+        Grain heights above the bed level y = 0 [m].
+    roughness : float
+        Equivalent roughness k_s [m].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ln(30 y/k_s)/ln(30 y_1/k_s) for k_s/30 < y < y_1, 0 for y <= k_s/30,
+        1 for y >= y_1.
+    """
+    if not roughness > 0.0:
+        raise ValueError(f"roughness k_s = {roughness!r} is not allowed: must be > 0 m")
+    y1 = float(grid.y_centres[0])
+    y0 = roughness / 30.0
+    if not y1 > y0:
+        raise ValueError(f"the log law needs the first cell centre y_1 = {y1!r} m above k_s/30 = {y0!r} m")
+    y = np.asarray(y, dtype=float)
+    factor = np.log(np.maximum(y, y0) * (1.0 / y0)) * (1.0 / np.log(y1 / y0))
+    return np.minimum(factor, 1.0, out=factor)
+
+
+def interpolate_to_particles(grid: Grid, field, x, y) -> np.ndarray:
+    """Interpolate one cell field to the grains (bilinear, periodic in x, clamped in y).
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid.
+    field : ndarray, shape (ny, nx)
+        Cell-centred field.
+    x, y : ndarray, shape (n,)
+        Grain centres [m].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Field values at the grains (a new array).
+    """
+    return bilinear_weights(grid, x, y).apply(_check_field(grid, field))
+
+
+def interpolate_velocity_log_law(grid: Grid, u, x, y, roughness: float) -> np.ndarray:
+    """Interpolate the mean streamwise velocity, with the rough-wall log law below y_1.
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid.
+    u : ndarray, shape (ny, nx)
+        Cell-centred mean velocity U [m/s].
+    x, y : ndarray, shape (n,)
+        Grain centres [m].
+    roughness : float
+        Equivalent roughness k_s [m] of the fixed bed.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        U at the grains [m/s]: bilinear above the first centre y_1,
+        U_1 ln(30 y/k_s)/ln(30 y_1/k_s) below it, 0 for y <= k_s/30.
+    """
+    weights = bilinear_weights(grid, x, y)
+    return weights.apply(_check_field(grid, u, "u")) * log_law_factor(grid, weights.y, roughness)
+
+
+def interpolate_fields(grid: Grid, fields: Mapping[str, np.ndarray], x, y,
+                       log_law_roughness: float | None = None,
+                       log_law_fields: Iterable[str] = ("U",)) -> dict[str, np.ndarray]:
+    """Interpolate several cell fields to the grains with one shared stencil.
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid.
+    fields : mapping of str to ndarray, shape (ny, nx)
+        Cell fields by name, e.g. ``{"U": U, "V": V, "k": k, "eps": eps,
+        "nu_t": nu_t, "dUdy": dUdy}``.
+    x, y : ndarray, shape (n,)
+        Grain centres [m].
+    log_law_roughness : float, optional
+        Equivalent roughness k_s [m]. When given, the fields named in
+        ``log_law_fields`` follow the rough-wall log law below the first centre
+        (see `interpolate_velocity_log_law`).
+    log_law_fields : iterable of str
+        Names of the fields that get the log-law correction (default ``("U",)``).
+
+    Returns
+    -------
+    dict of str to ndarray, shape (n,)
+        Values at the grains, same keys as ``fields`` (new arrays).
+    """
+    names = list(fields)
+    corrected = set(log_law_fields) if log_law_roughness is not None else set()
+    unknown = corrected - set(names)
+    if unknown:
+        raise ValueError(f"log_law_fields {sorted(unknown)} are not among the fields {sorted(names)}")
+    if not names:
+        return {}
+    stack = np.stack([_check_field(grid, fields[name], name) for name in names], axis=-1)
+    weights = bilinear_weights(grid, x, y)
+    values = weights.apply(stack)
+    factor = log_law_factor(grid, weights.y, log_law_roughness) if corrected else None
+    return {name: values[:, c] * factor if name in corrected else values[:, c].copy()
+            for c, name in enumerate(names)}
+
+
+def _x_stencil(grid: Grid, x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Periodic top-hat of width max(dx, d): cell indices and weights, shape (n, K)."""
+    n, nx, dx = x.size, grid.nx, grid.dx
+    if nx == 1:
+        return np.zeros((n, 1), dtype=np.intp), np.ones((n, 1))
+    width = np.maximum(d, dx)
+    inv_width = 1.0 / width
+    lo = _wrap_x(grid, x) - 0.5 * width
+    first = np.floor(lo * (1.0 / dx))
+    n_cells = int(np.ceil(width.max() / dx)) + 1
+    cells = np.empty((n, n_cells), dtype=np.intp)
+    weights = np.empty((n, n_cells))
+    # Cumulative distribution of the top-hat at the faces of the unwrapped line; it is
+    # 0 at the west face of the first cell (up to round-off in `first`) and 1 at the
+    # east face of the last one, so the weights telescope to 1.
+    f_low = np.zeros(n)
+    first_index = first.astype(np.intp)
+    for k in range(n_cells):
+        f_high = np.clip(((first + (k + 1)) * dx - lo) * inv_width, 0.0, 1.0)
+        np.subtract(f_high, f_low, out=weights[:, k])
+        np.remainder(first_index + k, nx, out=cells[:, k])
+        f_low = f_high
+    return cells, weights
+
+
+def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
+    """Distribute per-grain quantities to the fluid cells, conserving their totals.
+
+    Parameters
+    ----------
+    grid : cfd.grid.Grid
+        Fluid grid.
+    x, y : ndarray, shape (n,)
+        Grain centres [m]; x may lie outside [0, L_x) (wrapped), y may lie below
+        ``grid.y_bottom`` or above ``grid.depth`` (folded into the first or last
+        cell).
+    values : ndarray, shape (n,) or (n, m)
+        Quantities carried by each grain (forces [N], volumes [m^3], ...).
+    diameter : float or ndarray, shape (n,)
+        Grain diameter d [m]; sets the kernel widths max(dx, d) in x and d in y.
+
+    Returns
+    -------
+    ndarray, shape (ny, nx) or (ny, nx, m)
+        Totals per cell (not densities; divide by ``grid.volumes(W)``), a new
+        array. The sum over cells equals the sum over grains to round-off.
+    """
+    x, y = _check_positions(x, y)
+    n = x.size
+    values = np.asarray(values, dtype=float)
+    if values.ndim not in (1, 2) or values.shape[0] != n:
+        raise ValueError(f"values must have shape (n,) or (n, m) with n = {n}, got {values.shape}")
+    d = np.broadcast_to(np.asarray(diameter, dtype=float), (n,))
+    if n and not np.all(d > 0.0):
+        raise ValueError("diameter must be > 0 m for every grain")
+    nx, ny = grid.nx, grid.ny
+    shape = (ny, nx) + values.shape[1:]
+    if n == 0:
+        return np.zeros(shape)
+
+    cells_x, weights_x = _x_stencil(grid, x, d)
+    n_x = cells_x.shape[1]
+
+    # y: the interval [lo, hi] of length d. Moving a grain that lies wholly below the
+    # bottom (above the lid) up (down) to touch it leaves its folded weights unchanged
+    # and keeps the end terms below of order d.
+    faces = grid.y_faces
+    half = 0.5 * d
+    y_c = np.clip(y, grid.y_bottom - half, grid.depth + half)
+    lo = y_c - half
+    hi = y_c + half
+    locate_faces = _locators(grid)[0]
+    j_lo = locate_faces.last_below(lo)
+    np.clip(j_lo, 0, ny - 1, out=j_lo)
+    # j_lo <= j_hi since lo <= hi; an end lying on a face may be given to either cell.
+    j_hi = locate_faces.last_below(hi)
+    np.clip(j_hi, 0, ny - 1, out=j_hi)
+    inv_d = 1.0 / d
+    end_lo = (faces[j_lo + 1] - lo) * inv_d
+    end_hi = (hi - faces[j_hi]) * inv_d
+
+    # Rows [0, ny nx) take the end terms, rows [ny nx, ny nx + (ny + 1) nx) the
+    # difference array of the middle cells (+1/d at j_lo + 1, -1/d at j_hi).
+    n_end = ny * nx
+    index = np.empty((n, n_x, 4), dtype=np.intp)
+    weight = np.empty((n, n_x, 4))
+    row_lo = (j_lo * nx)[:, None]
+    row_hi = (j_hi * nx)[:, None]
+    np.add(row_lo, cells_x, out=index[:, :, 0])
+    np.add(row_hi, cells_x, out=index[:, :, 1])
+    np.add(index[:, :, 0], n_end + nx, out=index[:, :, 2])
+    np.add(index[:, :, 1], n_end, out=index[:, :, 3])
+    np.multiply(weights_x, end_lo[:, None], out=weight[:, :, 0])
+    np.multiply(weights_x, end_hi[:, None], out=weight[:, :, 1])
+    np.multiply(weights_x, inv_d[:, None], out=weight[:, :, 2])
+    np.negative(weight[:, :, 2], out=weight[:, :, 3])
+
+    n_entries = 4 * n_x
+    matrix = sparse.csc_array((weight.ravel(), index.ravel(), np.arange(0, n_entries * n + 1, n_entries)),
+                              shape=(n_end + (ny + 1) * nx, n))
+    rows = matrix @ values.reshape(n, -1)
+    ends = rows[:n_end].reshape(ny, nx, -1)
+    middle = np.cumsum(rows[n_end:].reshape(ny + 1, nx, -1), axis=0)[:ny]
+    total = ends + grid.dy[:, None, None] * middle
+    return total.reshape(shape)

@@ -1,0 +1,381 @@
+"""Thin ctypes wrapper of the LIGGGHTS C library interface (``library.h``).
+
+LIGGGHTS 3.8 ships the LAMMPS-derived C API (``lammps_open``, ``lammps_command``,
+``lammps_extract_atom`` ...) but no Python module. This wrapper declares the
+argument and result types once, encodes strings inside, and returns per-atom
+data as zero-copy numpy views.
+
+Views and staleness
+-------------------
+``atom_array`` and ``fix_array`` return numpy arrays that *view* LIGGGHTS
+memory for the ``nlocal`` atoms owned by this process. They go stale -- and
+must be fetched again -- after any command that can create, delete, migrate
+or reorder atoms: every ``run``, ``create_atoms``, ``delete_atoms`` or
+insertion. Reading or writing a stale view is undefined behaviour. ``gather``
+returns a *copy* ordered by atom id.
+
+Errors
+------
+A LIGGGHTS ERROR ends the process; the C API raises no exceptions. So every
+command is first written, flushed, to a journal file: when the process dies
+the supervising process can name the failing command, and the LIGGGHTS log
+file holds the ERROR line (see ``last_error``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+import os
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+INSTALL_ADVICE = (
+    "Install LIGGGHTS with: sudo apt-get install liggghts libliggghts3 libliggghts-dev liggghts-doc, "
+    "or point LIGGGHTS_LIBRARY at libliggghts.so."
+)
+
+_SYSTEM_NAMES = ("libliggghts.so.3", "libliggghts.so")
+
+
+class LiggghtsNotFound(RuntimeError):
+    """The LIGGGHTS shared library could not be loaded."""
+
+
+def find_library() -> str:
+    """Path or soname of the LIGGGHTS library to load.
+
+    The ``LIGGGHTS_LIBRARY`` environment variable wins; otherwise the system
+    library. Raises ``LiggghtsNotFound`` with install advice when neither loads.
+    """
+    override = os.environ.get("LIGGGHTS_LIBRARY")
+    if override:
+        if not Path(override).is_file():
+            raise LiggghtsNotFound(f"LIGGGHTS_LIBRARY={override!r} is not a file. {INSTALL_ADVICE}")
+        return override
+    for name in _SYSTEM_NAMES:
+        try:
+            ctypes.CDLL(name, mode=ctypes.RTLD_GLOBAL)
+            return name
+        except OSError:
+            continue
+    found = ctypes.util.find_library("liggghts")
+    if found:
+        return found
+    raise LiggghtsNotFound(f"the LIGGGHTS library (libliggghts.so.3) was not found. {INSTALL_ADVICE}")
+
+
+_lib_cache: dict[str, ctypes.CDLL] = {}
+
+
+def load_library(path: str | None = None) -> ctypes.CDLL:
+    """Load libliggghts once and declare the C prototypes."""
+    path = path or find_library()
+    if path in _lib_cache:
+        return _lib_cache[path]
+    try:
+        lib = ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+    except OSError as exc:
+        raise LiggghtsNotFound(f"could not load {path!r}: {exc}. {INSTALL_ADVICE}") from exc
+    vp, cp, ci = ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int
+    lib.lammps_open_no_mpi.argtypes = [ci, ctypes.POINTER(cp), ctypes.POINTER(vp)]
+    lib.lammps_open_no_mpi.restype = None
+    lib.lammps_close.argtypes = [vp]
+    lib.lammps_close.restype = None
+    lib.lammps_file.argtypes = [vp, cp]
+    lib.lammps_file.restype = None
+    lib.lammps_command.argtypes = [vp, cp]
+    lib.lammps_command.restype = cp
+    lib.lammps_extract_global.argtypes = [vp, cp]
+    lib.lammps_extract_global.restype = vp
+    lib.lammps_extract_atom.argtypes = [vp, cp]
+    lib.lammps_extract_atom.restype = vp
+    lib.lammps_extract_fix.argtypes = [vp, cp, ci, ci, ci, ci]
+    lib.lammps_extract_fix.restype = vp
+    lib.lammps_extract_compute.argtypes = [vp, cp, ci, ci]
+    lib.lammps_extract_compute.restype = vp
+    lib.lammps_extract_variable.argtypes = [vp, cp, cp]
+    lib.lammps_extract_variable.restype = vp
+    lib.lammps_free.argtypes = [vp]
+    lib.lammps_free.restype = None
+    lib.lammps_get_natoms.argtypes = [vp]
+    lib.lammps_get_natoms.restype = ci
+    lib.lammps_gather_atoms.argtypes = [vp, cp, ci, ci, vp]
+    lib.lammps_gather_atoms.restype = None
+    lib.lammps_scatter_atoms.argtypes = [vp, cp, ci, ci, vp]
+    lib.lammps_scatter_atoms.restype = None
+    # lammps_open takes an MPI_Comm, whose C type depends on the MPI library;
+    # its argtypes are set when a communicator is given (see Liggghts.__init__).
+    _lib_cache[path] = lib
+    return lib
+
+
+# Per-atom arrays of the granular atom style: (ctype, columns); columns None = scalar.
+_ATOM_FIELDS: dict[str, tuple[type, int | None]] = {
+    "x": (ctypes.c_double, 3),
+    "v": (ctypes.c_double, 3),
+    "f": (ctypes.c_double, 3),
+    "omega": (ctypes.c_double, 3),
+    "torque": (ctypes.c_double, 3),
+    "radius": (ctypes.c_double, None),
+    "rmass": (ctypes.c_double, None),
+    "density": (ctypes.c_double, None),
+    "id": (ctypes.c_int, None),
+    "type": (ctypes.c_int, None),
+    "mask": (ctypes.c_int, None),
+    "image": (ctypes.c_int, None),
+}
+
+# Global quantities understood by lammps_extract_global of this version, and their C types.
+_GLOBAL_TYPES: dict[str, type] = {
+    "dt": ctypes.c_double,
+    "boxxlo": ctypes.c_double,
+    "boxxhi": ctypes.c_double,
+    "boxylo": ctypes.c_double,
+    "boxyhi": ctypes.c_double,
+    "boxzlo": ctypes.c_double,
+    "boxzhi": ctypes.c_double,
+    "natoms": ctypes.c_int64,
+    "nlocal": ctypes.c_int,
+    "ntimestep": ctypes.c_int64,
+}
+
+
+class Liggghts:
+    """One LIGGGHTS instance, serial or on an mpi4py communicator.
+
+    Parameters
+    ----------
+    log_file : path
+        Where LIGGGHTS writes its log (``-log``); screen output goes to
+        ``<log_file>.screen`` (``-screen none`` crashes LIGGGHTS 3.8).
+    comm : mpi4py communicator, optional
+        Run domain-decomposed on this communicator; ``None`` opens without MPI.
+    journal : path, optional
+        Every command is appended and flushed here before it is executed, so
+        the command that killed the process can be named afterwards.
+    library : str, optional
+        Library path; default from ``find_library``.
+    """
+
+    def __init__(self, log_file: str | os.PathLike = "log.liggghts", comm=None,
+                 journal: str | os.PathLike | None = None, library: str | None = None):
+        self.lib = load_library(library)
+        self.log_file = Path(log_file)
+        self.screen_file = self.log_file.with_name(self.log_file.name + ".screen")
+        self.comm = comm
+        rank = 0 if comm is None else comm.Get_rank()
+        self.rank = rank
+        args = ["liggghts", "-log", str(self.log_file), "-screen",
+                str(self.screen_file) if rank == 0 else "/dev/null", "-echo", "log"]
+        argv = (ctypes.c_char_p * len(args))(*[a.encode() for a in args])
+        handle = ctypes.c_void_p()
+        if comm is None:
+            self.lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(handle))
+        else:
+            from mpi4py import MPI
+            comm_t = ctypes.c_int if MPI._sizeof(MPI.Comm) == ctypes.sizeof(ctypes.c_int) else ctypes.c_void_p
+            self.lib.lammps_open.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p), comm_t,
+                                             ctypes.POINTER(ctypes.c_void_p)]
+            self.lib.lammps_open.restype = None
+            comm_ptr = comm_t.from_address(MPI._addressof(comm))
+            self.lib.lammps_open(len(args), argv, comm_ptr, ctypes.byref(handle))
+        self.handle = handle
+        self._journal = open(journal, "a", encoding="utf-8") if (journal and rank == 0) else None
+
+    # -- lifetime ----------------------------------------------------------------
+    def close(self) -> None:
+        """Close the LIGGGHTS instance (idempotent)."""
+        if self.handle:
+            self.lib.lammps_close(self.handle)
+            self.handle = ctypes.c_void_p()
+        if self._journal:
+            self._journal.close()
+            self._journal = None
+
+    def __enter__(self) -> "Liggghts":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- commands ----------------------------------------------------------------
+    def command(self, line: str) -> None:
+        """Execute one LIGGGHTS command (journalled and flushed first)."""
+        if not self.handle:
+            raise RuntimeError("this LIGGGHTS instance is closed")
+        if self._journal:
+            self._journal.write(line + "\n")
+            self._journal.flush()
+            os.fsync(self._journal.fileno())
+        self.lib.lammps_command(self.handle, line.encode())
+
+    def commands(self, text: str | Iterable[str]) -> None:
+        """Execute several commands: a multi-line string or an iterable of lines.
+
+        Blank lines and ``#`` comments are skipped; a trailing ``&`` continues a line.
+        """
+        lines = text.splitlines() if isinstance(text, str) else list(text)
+        pending = ""
+        for raw in lines:
+            line = raw.split("#", 1)[0].rstrip()
+            if line.endswith("&"):
+                pending += line[:-1] + " "
+                continue
+            line = (pending + line).strip()
+            pending = ""
+            if line:
+                self.command(line)
+
+    def file(self, path: str | os.PathLike) -> None:
+        """Execute an input file (through ``commands`` so each line is journalled)."""
+        self.commands(Path(path).read_text())
+
+    # -- globals -------------------------------------------------------------------
+    def extract_global(self, name: str):
+        """A global quantity as a Python number (copy): dt, natoms, nlocal, ntimestep, box bounds."""
+        ctype = _GLOBAL_TYPES.get(name)
+        if ctype is None:
+            raise KeyError(f"extract_global({name!r}): known names are {sorted(_GLOBAL_TYPES)}")
+        ptr = self.lib.lammps_extract_global(self.handle, name.encode())
+        if not ptr:
+            raise KeyError(f"LIGGGHTS does not know the global {name!r}")
+        return ctypes.cast(ptr, ctypes.POINTER(ctype))[0]
+
+    @property
+    def natoms(self) -> int:
+        """Total number of atoms on all ranks."""
+        return int(self.lib.lammps_get_natoms(self.handle))
+
+    @property
+    def nlocal(self) -> int:
+        """Number of atoms owned by this rank."""
+        return int(self.extract_global("nlocal"))
+
+    @property
+    def timestep(self) -> int:
+        return int(self.extract_global("ntimestep"))
+
+    # -- per-atom views ---------------------------------------------------------
+    def atom_array(self, name: str) -> np.ndarray:
+        """Zero-copy view of a per-atom array for the local atoms ``[0:nlocal]``.
+
+        The view is stale after any run or atom creation/deletion; fetch it again.
+        Vector quantities have shape (nlocal, 3), scalars (nlocal,).
+        """
+        if name not in _ATOM_FIELDS:
+            raise KeyError(f"atom_array({name!r}): known names are {sorted(_ATOM_FIELDS)}")
+        ctype, cols = _ATOM_FIELDS[name]
+        n = self.nlocal
+        ptr = self.lib.lammps_extract_atom(self.handle, name.encode())
+        if not ptr:
+            raise KeyError(f"LIGGGHTS has no per-atom array {name!r} in this atom style")
+        if n == 0:
+            return np.zeros((0, cols) if cols else (0,), dtype=np.dtype(ctype))
+        if cols is None:
+            return np.ctypeslib.as_array(ctypes.cast(ptr, ctypes.POINTER(ctype)), shape=(n,))
+        rows = ctypes.cast(ptr, ctypes.POINTER(ctypes.POINTER(ctype)))
+        # LAMMPS allocates 2-d per-atom arrays contiguously; the first row pointer is the block.
+        return np.ctypeslib.as_array(rows[0], shape=(n, cols))
+
+    def fix_array(self, fix_id: str, columns: int = 3) -> np.ndarray:
+        """Zero-copy view ``(nlocal, columns)`` of the per-atom array of a fix.
+
+        Used for ``fix property/atom`` vectors (e.g. the drag hook). Stale after any run
+        or atom creation/deletion.
+        """
+        n = self.nlocal
+        ptr = self.lib.lammps_extract_fix(self.handle, fix_id.encode(), 1, 2, 0, 0)
+        if not ptr:
+            raise KeyError(f"LIGGGHTS has no per-atom array fix {fix_id!r}")
+        if n == 0:
+            return np.zeros((0, columns))
+        rows = ctypes.cast(ptr, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))
+        return np.ctypeslib.as_array(rows[0], shape=(n, columns))
+
+    def fix_vector(self, fix_id: str, index: int) -> float:
+        """One element of the global vector of a fix (copy); LIGGGHTS allocates it, we free it."""
+        ptr = self.lib.lammps_extract_fix(self.handle, fix_id.encode(), 0, 1, index, 0)
+        if not ptr:
+            raise KeyError(f"fix {fix_id!r} has no global vector element {index}")
+        value = ctypes.cast(ptr, ctypes.POINTER(ctypes.c_double))[0]
+        self.lib.lammps_free(ptr)
+        return float(value)
+
+    def compute_scalar(self, compute_id: str) -> float:
+        """Global scalar of a compute (copy)."""
+        ptr = self.lib.lammps_extract_compute(self.handle, compute_id.encode(), 0, 0)
+        if not ptr:
+            raise KeyError(f"no compute {compute_id!r} with a global scalar")
+        return float(ctypes.cast(ptr, ctypes.POINTER(ctypes.c_double))[0])
+
+    def variable(self, name: str) -> float:
+        """Value of an equal-style variable (copy)."""
+        ptr = self.lib.lammps_extract_variable(self.handle, name.encode(), None)
+        if not ptr:
+            raise KeyError(f"no equal-style variable {name!r}")
+        value = ctypes.cast(ptr, ctypes.POINTER(ctypes.c_double))[0]
+        self.lib.lammps_free(ptr)
+        return float(value)
+
+    # -- gather / scatter by id ----------------------------------------------------
+    def gather(self, name: str) -> np.ndarray:
+        """Copy of a per-atom quantity of all atoms on all ranks, ordered by atom id.
+
+        Requires consecutive ids 1..natoms and ``atom_modify map array``.
+        """
+        ctype, cols = _ATOM_FIELDS[name]
+        count = cols or 1
+        n = self.natoms
+        kind = 0 if ctype is ctypes.c_int else 1
+        buf = (ctype * (n * count))()
+        self.lib.lammps_gather_atoms(self.handle, name.encode(), kind, count, buf)
+        out = np.ctypeslib.as_array(buf).copy()
+        return out.reshape(n, count) if cols else out
+
+    def scatter(self, name: str, values: np.ndarray) -> None:
+        """Set a per-atom quantity of all atoms from an array ordered by atom id."""
+        ctype, cols = _ATOM_FIELDS[name]
+        count = cols or 1
+        n = self.natoms
+        arr = np.ascontiguousarray(values, dtype=np.dtype(ctype)).reshape(-1)
+        if arr.size != n * count:
+            raise ValueError(f"scatter({name!r}): expected {n * count} values, got {arr.size}")
+        kind = 0 if ctype is ctypes.c_int else 1
+        self.lib.lammps_scatter_atoms(self.handle, name.encode(), kind, count,
+                                      arr.ctypes.data_as(ctypes.c_void_p))
+
+    # -- diagnostics -------------------------------------------------------------
+    def last_error(self) -> str | None:
+        """The last ERROR line in the log or screen file, if any."""
+        for path in (self.log_file, self.screen_file):
+            err = last_error_in(path)
+            if err:
+                return err
+        return None
+
+
+def last_error_in(path: str | os.PathLike) -> str | None:
+    """The last line starting with ``ERROR`` in a LIGGGHTS log file, or None."""
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError:
+        return None
+    errors = [line for line in text.splitlines() if line.startswith("ERROR")]
+    return errors[-1] if errors else None
+
+
+def version_line(log_file: str | os.PathLike) -> str | None:
+    """The ``LIGGGHTS (Version ...)`` line a log file starts with."""
+    try:
+        for line in Path(log_file).read_text(errors="replace").splitlines():
+            if line.startswith("LIGGGHTS") or "Version" in line:
+                return line.strip()
+    except OSError:
+        return None
+    return None

@@ -1,0 +1,36 @@
+"""Shared fixtures: a small DEM on the real LIGGGHTS."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+
+
+@pytest.fixture
+def lmp(tmp_path):
+    """An open serial LIGGGHTS instance logging into the test's directory."""
+    from coupling.liggghts import Liggghts
+
+    with Liggghts(tmp_path / "log.liggghts", journal=tmp_path / "journal.in") as instance:
+        yield instance
+
+
+def small_bed(lmp, model="saltation", slope=0.03, streamwise_gravity=True, seed=1, **particle_kw):
+    """A 5 cm x 3 cm fixed rough bed under 3.85 cm of water, built on ``lmp``."""
+    from coupling.config import BedConfig, DemConfig, DomainConfig, ParticleConfig
+    from coupling.dem import FluidFacts, GranularBed
+
+    bed = GranularBed(lmp, ParticleConfig(model=model, streamwise_gravity=streamwise_gravity, **particle_kw),
+                      BedConfig(), DomainConfig(length_x=0.05, width=0.03), DemConfig(),
+                      FluidFacts(slope=slope, depth=0.0385), seed=seed)
+    bed.build()
+    return bed

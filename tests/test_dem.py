@@ -1,0 +1,221 @@
+"""The DEM setup on the real LIGGGHTS: gravity, drag hook, restitution, the two models, the bed.
+
+Every test here runs LIGGGHTS 3.8 through the ctypes wrapper; nothing is mocked.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coupling.config import ConfigError, ParticleConfig
+from coupling.dem import BED_TYPE, MOBILE_TYPE, FluidFacts, gravity_vector
+from tests.conftest import small_bed
+
+
+def rows_by_id(lmp, wanted):
+    ids = lmp.atom_array("id")
+    return np.array([int(np.flatnonzero(ids == w)[0]) for w in wanted])
+
+
+def place(lmp, atom_id, position, velocity=(0.0, 0.0, 0.0)):
+    row = rows_by_id(lmp, [atom_id])[0]
+    lmp.atom_array("x")[row] = position
+    lmp.atom_array("v")[row] = velocity
+    lmp.atom_array("omega")[row] = 0.0
+
+
+def new_grain(bed, position, velocity=(0.0, 0.0, 0.0)):
+    """Create one mobile grain at ``position`` and return its id."""
+    before = bed.max_id()
+    assert bed.add_grains(1) == 1
+    atom_id = before + 1
+    place(bed.lmp, atom_id, position, velocity)
+    return atom_id
+
+
+def test_free_fall_matches_analytic_trajectory(lmp):
+    """Velocity Verlet integrates a constant acceleration exactly: tolerance 1e-9 relative
+    leaves room for round-off only."""
+    bed = small_bed(lmp, slope=0.05)
+    g_mag, ex, ey = gravity_vector(bed.particles, bed.fluid)
+    x0 = np.array([0.02, bed.y_origin + 0.03, 0.015])
+    v0 = np.array([0.1, 0.05, 0.0])
+    gid = new_grain(bed, x0, v0)
+    steps = 2000
+    bed.run(steps, setup=True)
+    t = steps * bed.dem.timestep
+    row = rows_by_id(lmp, [gid])[0]
+    x = lmp.atom_array("x")[row]
+    accel = g_mag * np.array([ex, ey, 0.0])
+    expected_disp = v0 * t + 0.5 * accel * t * t
+    disp = x - x0
+    disp[0] -= bed.domain.length_x * np.round((disp[0] - expected_disp[0]) / bed.domain.length_x)
+    assert np.max(np.abs(disp - expected_disp)) <= 1e-9 * np.max(np.abs(expected_disp))
+    # the submerged weight with added mass: g (sigma - rho) / (sigma + C_M rho)
+    assert g_mag == pytest.approx(9.81 * 1600.0 / 3100.0, rel=1e-14)
+    assert (ex, ey) == pytest.approx((0.05, -math.sqrt(1 - 0.05 ** 2)), rel=1e-14)
+
+
+def test_reference_form_drops_streamwise_gravity():
+    p = ParticleConfig(streamwise_gravity=False)
+    g_mag, ex, ey = gravity_vector(p, FluidFacts(slope=0.05, depth=0.04))
+    assert ex == 0.0 and ey == -1.0
+    assert g_mag == pytest.approx(9.81 * 1600 / 3100 * math.sqrt(1 - 0.0025), rel=1e-14)
+
+
+def test_drag_hook_gives_analytic_acceleration(lmp):
+    """A constant force through the drag hook: dv = (F/m + g) N dt after a setup run;
+    without setup the previous drag acts for the first half step (velocity Verlet)."""
+    bed = small_bed(lmp, slope=0.03)
+    g_mag, ex, ey = gravity_vector(bed.particles, bed.fluid)
+    gid = new_grain(bed, [0.02, bed.y_origin + 0.03, 0.015])
+    row = rows_by_id(lmp, [gid])[0]
+    mass = lmp.atom_array("rmass")[row]
+    force = np.array([2.0e-4, 1.0e-4, -0.5e-4])
+    lmp.fix_array("drag")[row] = force
+    v_before = lmp.atom_array("v")[row].copy()
+    steps = 100
+    bed.run(steps, setup=True)
+    dt = bed.dem.timestep
+    row = rows_by_id(lmp, [gid])[0]
+    dv = lmp.atom_array("v")[row] - v_before
+    gravity = g_mag * np.array([ex, ey, 0.0])
+    assert dv == pytest.approx((force / mass + gravity) * steps * dt, rel=1e-10, abs=1e-15)
+    # second interval without setup: the old force acts for half a step
+    new_force = np.array([-1.0e-4, 3.0e-4, 0.0])
+    lmp.fix_array("drag")[row] = new_force
+    v_before = lmp.atom_array("v")[row].copy()
+    bed.run(steps)
+    row = rows_by_id(lmp, [gid])[0]
+    dv = lmp.atom_array("v")[row] - v_before
+    expected = ((steps - 0.5) * new_force + 0.5 * force) / mass * dt + gravity * steps * dt
+    assert dv == pytest.approx(expected, rel=1e-10, abs=1e-15)
+
+
+def _highest_bed_grain(lmp):
+    types = lmp.atom_array("type")
+    x = lmp.atom_array("x")
+    bed_rows = np.flatnonzero(types == BED_TYPE)
+    top = bed_rows[np.argmax(x[bed_rows, 1])]
+    return x[top].copy()
+
+
+def test_head_on_rebound_on_bed_has_configured_restitution(lmp):
+    """Normal velocity ratio within 3 % of e (the Hertz damping of LIGGGHTS is set from e)."""
+    e = 0.8
+    bed = small_bed(lmp, restitution=e, slope=0.03, streamwise_gravity=False)
+    target = _highest_bed_grain(lmp)
+    d = bed.particles.diameter
+    v_in = -0.3
+    gid = new_grain(bed, target + [0.0, 1.3 * d, 0.0], (0.0, v_in, 0.0))
+    bed.run(1, setup=True)
+    vy, gap = [], []
+    for _ in range(1500):
+        bed.run(2)
+        row = rows_by_id(lmp, [gid])[0]
+        vy.append(lmp.atom_array("v")[row, 1])
+        gap.append(np.linalg.norm(lmp.atom_array("x")[row] - target) - d)
+    vy, gap = np.array(vy), np.array(gap)
+    touching = np.flatnonzero(gap < 0)
+    assert touching.size > 0, "the grain never reached the bed"
+    before = vy[touching[0] - 1]
+    after = vy[touching[-1] + 1]
+    ratio = -after / before
+    print(f"restitution measured {ratio:.4f} for e = {e}")
+    assert ratio == pytest.approx(e, rel=0.03)
+
+
+def _two_grains_on_collision_course(bed):
+    d = bed.particles.diameter
+    y = bed.y_origin + 0.02
+    a = new_grain(bed, [0.02, y, 0.015], (0.2, 0.0, 0.0))
+    b = new_grain(bed, [0.02 + 3 * d, y, 0.015], (-0.2, 0.0, 0.0))
+    return a, b
+
+
+@pytest.mark.parametrize("model", ["saltation", "collision"])
+def test_mobile_grains_pass_through_or_collide_and_both_hit_the_bed(lmp, model):
+    bed = small_bed(lmp, model=model, streamwise_gravity=False)
+    a, b = _two_grains_on_collision_course(bed)
+    bed.run(1, setup=True)
+    bed.run(3500)  # 0.07 s: they meet after 0.025 s, 2.5 cm above the bed
+    rows = rows_by_id(bed.lmp, [a, b])
+    vx = bed.lmp.atom_array("v")[rows, 0]
+    if model == "saltation":
+        assert vx == pytest.approx([0.2, -0.2], abs=1e-12)
+    else:
+        assert vx[0] < -0.1 and vx[1] > 0.1, f"no collision: vx = {vx}"
+    # then both fall on the bed and bounce: vertical velocity turns positive
+    bounced = np.zeros(2, dtype=bool)
+    for _ in range(150):
+        bed.run(50)
+        rows = rows_by_id(bed.lmp, [a, b])
+        bounced |= bed.lmp.atom_array("v")[rows, 1] > 0.02
+        if bounced.all():
+            break
+    assert bounced.all(), f"grains did not bounce off the bed in the {model} model"
+
+
+def test_contact_count_is_zero_in_saltation_and_not_in_collision(tmp_path):
+    from coupling.liggghts import Liggghts
+
+    counts = {}
+    for model in ("saltation", "collision"):
+        with Liggghts(tmp_path / f"log.{model}") as instance:
+            bed = small_bed(instance, model=model, streamwise_gravity=False)
+            d = bed.particles.diameter
+            # two grains touching, at rest, high above the bed
+            y = bed.y_origin + 0.02
+            new_grain(bed, [0.02, y, 0.015])
+            new_grain(bed, [0.02 + 0.98 * d, y, 0.015])
+            bed.run(1, setup=True)
+            counts[model] = bed.grain_contacts()
+    assert counts == {"saltation": 0, "collision": 1}
+
+
+def test_fixed_bed_never_moves_and_is_a_random_monolayer(lmp):
+    bed = small_bed(lmp, model="collision")
+    types = lmp.atom_array("type")
+    ids = lmp.atom_array("id")
+    bed_ids = np.sort(ids[types == BED_TYPE])
+    before = lmp.atom_array("x")[rows_by_id(lmp, bed_ids)].copy()
+    bed.add_grains(40)
+    bed.run(1, setup=True)
+    for _ in range(20):
+        bed.run(100)
+    after = lmp.atom_array("x")[rows_by_id(lmp, bed_ids)]
+    assert np.array_equal(before, after)
+    assert np.sum(lmp.atom_array("type") == MOBILE_TYPE) == 40
+    facts = bed.facts
+    d = bed.particles.diameter
+    # random monolayer of equal spheres: disc coverage between random sequential
+    # adsorption (0.547) and random close packing of discs (about 0.84)
+    assert 0.547 <= facts.coverage <= 0.84, facts
+    # crest: grains resting on the floor have their top at y_wall + d; some sit a little higher
+    assert bed.y_wall + d <= facts.crest_level <= bed.y_wall + 1.3 * d
+    assert facts.y_origin == pytest.approx(facts.crest_level - 0.25 * d)
+
+
+def test_unknown_model_is_a_clear_error():
+    with pytest.raises(ConfigError, match="particles.model = 'sheetflow'.*saltation, collision"):
+        ParticleConfig(model="sheetflow")
+
+
+def test_template_field_left_unfilled_is_a_clear_error():
+    from coupling.templates import TemplateError, render
+
+    with pytest.raises(TemplateError, match="gravity_y"):
+        render("gravity", gravity_magnitude=5.0, gravity_x=0.0)
+    with pytest.raises(TemplateError, match="unknown DEM template"):
+        render("model_sheetflow")
+
+
+def test_missing_library_says_how_to_install(monkeypatch, tmp_path):
+    from coupling import liggghts
+
+    monkeypatch.setenv("LIGGGHTS_LIBRARY", str(tmp_path / "libliggghts.so"))
+    with pytest.raises(liggghts.LiggghtsNotFound, match="apt-get install liggghts"):
+        liggghts.Liggghts(tmp_path / "log")
