@@ -103,3 +103,48 @@ class Grid:
     def volumes(self, width: float) -> np.ndarray:
         """Cell volumes for a slab of spanwise width ``width`` [m^3], shape (ny, nx)."""
         return self.area * width
+
+
+def stretching_for_first_centre(depth: float, ny: int, first_centre: float,
+                                y_bottom: float = 0.0) -> float:
+    """Stretching ratio that puts the first cell centre at ``first_centre`` above ``y_bottom``.
+
+    Parameters
+    ----------
+    depth : float
+        Level of the lid [m].
+    ny : int
+        Number of cells along y.
+    first_centre : float
+        Wanted height of the first cell centre above the bottom [m]; at most
+        half the uniform cell height (depth - y_bottom)/(2 ny), since cells
+        can only grow upward.
+    y_bottom : float
+        Level of the bottom boundary [m].
+
+    Returns
+    -------
+    float
+        Ratio r in [1, 1.2] for :class:`Grid`.
+    """
+    height = depth - y_bottom
+    first = 2.0 * first_centre
+    uniform = height / ny
+
+    def first_height(r: float) -> float:
+        return height * (r - 1.0) / (r**ny - 1.0) if r > 1.0 else uniform
+
+    if not 0.0 < first <= uniform * (1 + 1e-12):
+        raise ValueError(f"first_centre = {first_centre!r} is not allowed: must be in (0, "
+                         f"{0.5 * uniform!r}] m for ny = {ny} (half the uniform cell height)")
+    if first_height(1.2) > first:
+        raise ValueError(f"first_centre = {first_centre!r} is not allowed: needs a stretching "
+                         f"above 1.2 for ny = {ny}; must be >= {0.5 * first_height(1.2)!r} m")
+    lo, hi = 1.0, 1.2
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if first_height(mid) > first:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

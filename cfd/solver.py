@@ -163,7 +163,10 @@ class FlowModel:
     def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
         """Advance the flow by one step of ``dt`` [s] under ``sources`` (clear water if None).
 
-        Returns the new state, which is also ``self.state``.
+        Returns the new state, which is also ``self.state``. With nx = 1 the
+        bed-normal force F_y is balanced by the (hydrostatic) pressure and
+        does not enter; with nx > 1 a dt above :meth:`stable_time_step` is
+        logged as a warning (the explicit terms may then blow up).
         """
         if not dt > 0.0:
             raise ValueError(f"dt = {dt!r} is not allowed: must be > 0 s")
@@ -172,6 +175,8 @@ class FlowModel:
             sources = Sources.zeros(grid)
         elif sources.C.shape != (grid.ny, grid.nx):
             raise ValueError(f"sources have shape {sources.C.shape}: must be {(grid.ny, grid.nx)}")
+        if self._two_d and dt > self.stable_time_step(1.0):
+            logger.warning("dt = %.3g s exceeds the explicit limit %.3g s", dt, self.stable_time_step(1.0))
         s = self._state
         c = cfg.constants
         rho, nu = cfg.density, cfg.viscosity
@@ -300,7 +305,7 @@ class FlowModel:
             Step limit; a RuntimeError is raised when it is reached.
         dt : float, optional
             Pseudo time step [s]; by default it grows geometrically from
-            0.01 h/u* to 5 h/u* when nx = 1, and is half the explicit limit
+            0.02 h/u* to 0.2 h/u* when nx = 1, and is half the explicit limit
             of :meth:`stable_time_step` (at most 0.2 h/u*) when nx > 1.
 
         Returns
@@ -311,7 +316,7 @@ class FlowModel:
         """
         t0 = self._state.time
         T = self._time_scale
-        step_dt = 0.01 * T if dt is None else dt
+        step_dt = 0.02 * T if dt is None else dt
         residual = math.inf
         for n in range(1, max_steps + 1):
             if dt is None and self._two_d:
@@ -328,6 +333,6 @@ class FlowModel:
                 self._state = FlowState(U=new.U, V=new.V, k=new.k, eps=new.eps, P=new.P, time=t0)
                 return self._state
             if dt is None and not self._two_d:
-                step_dt = min(step_dt * 1.1, 5.0 * T)
+                step_dt = min(step_dt * 1.05, 0.2 * T)
         raise RuntimeError(f"no steady state after max_steps = {max_steps} steps "
                            f"(residual {residual:.3g} > tol = {tol})")

@@ -144,8 +144,9 @@ def drag_force(u_rel, diameter, density, viscosity, law: DragLaw | str = "refere
 
     Parameters
     ----------
-    u_rel : ndarray, shape (n, 2)
-        Velocity of the fluid relative to the grain u_r = U + u' - u_p [m/s].
+    u_rel : ndarray, shape (n, 2) or (n, 3)
+        Velocity of the fluid relative to the grain u_r = U + u' - u_p [m/s]
+        (with the spanwise component, when given, in |u_r|).
     diameter : float or ndarray, shape (n,)
         Grain diameter d [m].
     density : float
@@ -160,16 +161,16 @@ def drag_force(u_rel, diameter, density, viscosity, law: DragLaw | str = "refere
 
     Returns
     -------
-    ndarray, shape (n, 2)
+    ndarray, shape of u_rel
         Drag force on the grains F_D [N] (a new array). The force on the fluid
         is minus this.
     """
     law = DragLaw.coerce(law)
     u_rel = np.asarray(u_rel, dtype=float)
-    if u_rel.ndim != 2 or u_rel.shape[1] != 2:
-        raise ValueError(f"u_rel must have shape (n, 2), got {u_rel.shape}")
+    if u_rel.ndim != 2 or u_rel.shape[1] not in (2, 3):
+        raise ValueError(f"u_rel must have shape (n, 2) or (n, 3), got {u_rel.shape}")
     d = np.asarray(diameter, dtype=float)
-    speed = np.hypot(u_rel[:, 0], u_rel[:, 1])
+    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
     # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
     coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
     if law.name == "di_felice":

@@ -208,19 +208,22 @@ def bilinear_weights(grid: Grid, x, y) -> BilinearWeights:
     w_north = (y - yc[j_south]) / (yc[j_south + 1] - yc[j_south])
     np.clip(w_north, 0.0, 1.0, out=w_north)
 
-    index = np.empty((n, 4), dtype=np.intp)
-    weight = np.empty((n, 4))
+    # Built as (4, n) rows (contiguous writes), transposed once to the per-grain layout.
+    index = np.empty((4, n), dtype=np.intp)
+    weight = np.empty((4, n))
     row_s = j_south * nx
-    np.add(row_s, i_west, out=index[:, 0])
-    np.add(row_s, i_east, out=index[:, 1])
-    np.add(index[:, 0], nx, out=index[:, 2])
-    np.add(index[:, 1], nx, out=index[:, 3])
+    np.add(row_s, i_west, out=index[0])
+    np.add(row_s, i_east, out=index[1])
+    np.add(index[0], nx, out=index[2])
+    np.add(index[1], nx, out=index[3])
     w_west = 1.0 - w_east
     w_south = 1.0 - w_north
-    np.multiply(w_west, w_south, out=weight[:, 0])
-    np.multiply(w_east, w_south, out=weight[:, 1])
-    np.multiply(w_west, w_north, out=weight[:, 2])
-    np.multiply(w_east, w_north, out=weight[:, 3])
+    np.multiply(w_west, w_south, out=weight[0])
+    np.multiply(w_east, w_south, out=weight[1])
+    np.multiply(w_west, w_north, out=weight[2])
+    np.multiply(w_east, w_north, out=weight[3])
+    index = np.ascontiguousarray(index.T)
+    weight = np.ascontiguousarray(weight.T)
     matrix = sparse.csr_array((weight.ravel(), index.ravel(), np.arange(0, 4 * n + 1, 4)),
                               shape=(n, grid.ny * nx))
     return BilinearWeights(matrix=matrix, y=y)
@@ -341,26 +344,27 @@ def interpolate_fields(grid: Grid, fields: Mapping[str, np.ndarray], x, y,
 
 
 def _x_stencil(grid: Grid, x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Periodic top-hat of width max(dx, d): cell indices and weights, shape (n, K)."""
+    """Periodic top-hat of width max(dx, d): cell indices and weights, shape (K, n)."""
     n, nx, dx = x.size, grid.nx, grid.dx
     if nx == 1:
-        return np.zeros((n, 1), dtype=np.intp), np.ones((n, 1))
+        return np.zeros((1, n), dtype=np.intp), np.ones((1, n))
     width = np.maximum(d, dx)
     inv_width = 1.0 / width
     lo = _wrap_x(grid, x) - 0.5 * width
     first = np.floor(lo * (1.0 / dx))
     n_cells = int(np.ceil(width.max() / dx)) + 1
-    cells = np.empty((n, n_cells), dtype=np.intp)
-    weights = np.empty((n, n_cells))
+    cells = np.empty((n_cells, n), dtype=np.intp)
+    weights = np.empty((n_cells, n))
     # Cumulative distribution of the top-hat at the faces of the unwrapped line; it is
     # 0 at the west face of the first cell (up to round-off in `first`) and 1 at the
     # east face of the last one, so the weights telescope to 1.
     f_low = np.zeros(n)
     first_index = first.astype(np.intp)
     for k in range(n_cells):
-        f_high = np.clip(((first + (k + 1)) * dx - lo) * inv_width, 0.0, 1.0)
-        np.subtract(f_high, f_low, out=weights[:, k])
-        np.remainder(first_index + k, nx, out=cells[:, k])
+        f_high = ((first + (k + 1)) * dx - lo) * inv_width
+        np.clip(f_high, 0.0, 1.0, out=f_high)
+        np.subtract(f_high, f_low, out=weights[k])
+        np.remainder(first_index + k, nx, out=cells[k])
         f_low = f_high
     return cells, weights
 
@@ -401,7 +405,7 @@ def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
         return np.zeros(shape)
 
     cells_x, weights_x = _x_stencil(grid, x, d)
-    n_x = cells_x.shape[1]
+    n_x = cells_x.shape[0]
 
     # y: the interval [lo, hi] of length d. Moving a grain that lies wholly below the
     # bottom (above the lid) up (down) to touch it leaves its folded weights unchanged
@@ -424,23 +428,26 @@ def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
     # Rows [0, ny nx) take the end terms, rows [ny nx, ny nx + (ny + 1) nx) the
     # difference array of the middle cells (+1/d at j_lo + 1, -1/d at j_hi).
     n_end = ny * nx
-    index = np.empty((n, n_x, 4), dtype=np.intp)
-    weight = np.empty((n, n_x, 4))
-    row_lo = (j_lo * nx)[:, None]
-    row_hi = (j_hi * nx)[:, None]
-    np.add(row_lo, cells_x, out=index[:, :, 0])
-    np.add(row_hi, cells_x, out=index[:, :, 1])
-    np.add(index[:, :, 0], n_end + nx, out=index[:, :, 2])
-    np.add(index[:, :, 1], n_end, out=index[:, :, 3])
-    np.multiply(weights_x, end_lo[:, None], out=weight[:, :, 0])
-    np.multiply(weights_x, end_hi[:, None], out=weight[:, :, 1])
-    np.multiply(weights_x, inv_d[:, None], out=weight[:, :, 2])
-    np.negative(weight[:, :, 2], out=weight[:, :, 3])
-
-    n_entries = 4 * n_x
-    matrix = sparse.csc_array((weight.ravel(), index.ravel(), np.arange(0, n_entries * n + 1, n_entries)),
-                              shape=(n_end + (ny + 1) * nx, n))
-    rows = matrix @ values.reshape(n, -1)
+    index = np.empty((4, n_x, n), dtype=np.intp)
+    weight = np.empty((4, n_x, n))
+    row_lo = j_lo * nx
+    row_hi = j_hi * nx
+    for k in range(n_x):
+        np.add(row_lo, cells_x[k], out=index[0, k])
+        np.add(row_hi, cells_x[k], out=index[1, k])
+        np.multiply(weights_x[k], end_lo, out=weight[0, k])
+        np.multiply(weights_x[k], end_hi, out=weight[1, k])
+        np.multiply(weights_x[k], inv_d, out=weight[2, k])
+    np.add(index[0], n_end + nx, out=index[2])
+    np.add(index[1], n_end, out=index[3])
+    np.negative(weight[2], out=weight[3])
+    # One sparse matrix per stencil slot, each with one entry per grain (column): the
+    # slot arrays stay contiguous and the products add into a small (cells, m) array.
+    columns = values.reshape(n, -1)
+    one_per_grain = np.arange(n + 1)
+    rows = np.zeros((n_end + (ny + 1) * nx, columns.shape[1]))
+    for slot_index, slot_weight in zip(index.reshape(4 * n_x, n), weight.reshape(4 * n_x, n)):
+        rows += sparse.csc_array((slot_weight, slot_index, one_per_grain), shape=(rows.shape[0], n)) @ columns
     ends = rows[:n_end].reshape(ny, nx, -1)
     middle = np.cumsum(rows[n_end:].reshape(ny + 1, nx, -1), axis=0)[:ny]
     total = ends + grid.dy[:, None, None] * middle

@@ -1,0 +1,75 @@
+"""An imposed rough-wall log-law flow, for one-way coupled runs.
+
+The appendix of Yeganeh-Bakhtiary, Gotoh & Sakai (2000) demonstrates the granular
+model under a *given* log-law flow; imposing the flow separates the effect of the
+particle feedback. This class offers the part of ``FlowModel``'s interface the
+coupler uses; ``advance`` only moves the clock.
+
+Fields (y above the bed level, h the depth, u* = sqrt(g h i_b)):
+
+- U = (u*/kappa) ln(30 y/k_s) for y > k_s/30, 0 below (inside the bed);
+- k = 4.78 u*^2 exp(-2 y/h) (Nezu & Nakagawa 1993);
+- nu_t = kappa u* y (1 - y/h), so that -<uv> = nu_t dU/dy = u*^2 (1 - y/h);
+- eps = C_mu k^2 / nu_t, consistent with the k-epsilon closure.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cfd.config import FlowConfig
+from cfd.grid import Grid
+from cfd.state import FlowState, Sources
+
+NU_T_FLOOR = 1e-9  # [m2/s], keeps eps finite at the lid and inside the bed
+
+
+def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowState:
+    """The imposed flow on the staggered grid (U on x-faces at the cell-centre heights)."""
+    u_star = config.shear_velocity
+    kappa = config.constants.kappa
+    h = config.depth
+    y = np.broadcast_to(grid.y_centres[:, None], (grid.ny, grid.nx))
+    y0 = config.roughness / 30.0
+    U = np.where(y > y0, u_star / kappa * np.log(np.maximum(y, y0) / y0), 0.0)
+    k = 4.78 * u_star ** 2 * np.exp(-2.0 * np.maximum(y, 0.0) / h)
+    nu_t = np.maximum(kappa * u_star * np.maximum(y, 0.0) * (1.0 - y / h), NU_T_FLOOR)
+    eps = config.constants.C_mu * k ** 2 / nu_t
+    return FlowState(U=U, V=np.zeros((grid.ny + 1, grid.nx)), k=k, eps=eps,
+                     P=np.zeros((grid.ny, grid.nx)), time=time)
+
+
+class LogLawFlow:
+    """A steady imposed log-law flow with the interface of ``FlowModel`` used by the coupler."""
+
+    def __init__(self, grid: Grid, config: FlowConfig) -> None:
+        if not math.isclose(grid.depth, config.depth, rel_tol=1e-12):
+            raise ValueError(f"grid.depth = {grid.depth!r} must equal config.depth = {config.depth!r}")
+        self.grid = grid
+        self.config = config
+        self._state = log_law_state(grid, config)
+
+    @property
+    def state(self) -> FlowState:
+        return self._state
+
+    def eddy_viscosity(self) -> np.ndarray:
+        s, c = self._state, self.config.constants
+        return c.C_mu * s.k ** 2 / s.eps
+
+    def wall_shear_velocity(self, U1: np.ndarray) -> np.ndarray:
+        return np.full_like(np.asarray(U1, dtype=float), self.config.shear_velocity)
+
+    def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
+        """Move the clock by ``dt``; the imposed flow does not feel the sources."""
+        s = self._state
+        self._state = FlowState(U=s.U, V=s.V, k=s.k, eps=s.eps, P=s.P, time=s.time + dt)
+        return self._state
+
+    def state_dict(self) -> dict:
+        return self._state.to_dict()
+
+    def load_state_dict(self, data: dict) -> None:
+        self._state = FlowState.from_dict(data)

@@ -1,0 +1,389 @@
+"""A case: every setting of a coupled run, composed from one dataclass per concern.
+
+A case file is TOML with one table per concern; each table holds only what differs
+from the defaults documented here (``bedload cases --defaults`` prints them all)::
+
+    name = "S1"
+    [flow]        slope, depth [m], roughness [m] (default: the grain diameter), ...
+    [grid]        nx, ny, stretching
+    [domain]      length_x [m], width [m]
+    [particles]   diameter [m], density [kg/m3], model, drag_law, ...
+    [bed]         kind, crest_offset, erodible_layers, settle_time [s]
+    [dem]         timestep [s], skin, thermo_every
+    [dispersion]  enabled, c_u, c_v, lifetime_factor, redraw_every_step
+    [coupling]    interval [s], source_window [s], two_way, flow
+    [supply]      q_s [m2/s], tolerance, control_window [s], min_spinup, max_spinup [s], initial_grains
+    [run]         sim_time [s], seed
+    [output]      profile_every [s], snapshot_every [s], checkpoint_every [s]
+
+Unknown tables or keys, wrong types and values out of range raise ``ConfigError``
+naming the setting, its value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from cfd.config import FlowConfig, KEpsilonConstants
+from cfd.grid import Grid
+
+from .config import (FLOW_MODES, BedConfig, ConfigError, DemConfig, DomainConfig, ParticleConfig, check,
+                     check_types)
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """Fluid grid resolution.
+
+    Parameters
+    ----------
+    nx : int
+        Cells along x (1 gives the 1DV model of uniform flow).
+    ny : int
+        Cells along y.
+    stretching : float
+        Height ratio of neighbouring cells, upper over lower.
+    """
+
+    nx: int = 1
+    ny: int = 32
+    stretching: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_types(self, "grid")
+        check("grid", "nx", self.nx, 1 <= self.nx <= 2000, "must be in [1, 2000]")
+        check("grid", "ny", self.ny, 8 <= self.ny <= 2000, "must be in [8, 2000]")
+        check("grid", "stretching", self.stretching, 1.0 <= self.stretching <= 1.2, "must be in [1, 1.2]")
+
+
+@dataclass(frozen=True)
+class DispersionConfig:
+    """Turbulent fluctuations seen by the grains (DESIGN 4.2).
+
+    Parameters
+    ----------
+    enabled : bool
+        Sample fluctuations u', v' (False: grains see the mean flow only).
+    c_u, c_v : float
+        sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k).
+    lifetime_factor : float
+        Eddy lifetime = lifetime_factor * 0.15 k / eps.
+    redraw_every_step : bool
+        Redraw at every coupling interval instead of holding for an eddy lifetime.
+    """
+
+    enabled: bool = True
+    c_u: float = 1.052
+    c_v: float = 0.581
+    lifetime_factor: float = 2.0
+    redraw_every_step: bool = False
+
+    def __post_init__(self) -> None:
+        check_types(self, "dispersion")
+        check("dispersion", "c_u", self.c_u, 0 <= self.c_u <= 3, "must be in [0, 3]")
+        check("dispersion", "c_v", self.c_v, 0 <= self.c_v <= 3, "must be in [0, 3]")
+        check("dispersion", "lifetime_factor", self.lifetime_factor, 0 < self.lifetime_factor <= 100,
+              "must be in (0, 100]")
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    """The exchange between the phases (DESIGN 5).
+
+    Parameters
+    ----------
+    interval : float
+        Coupling interval [s]; a whole number of DEM steps.
+    source_window : float
+        Time constant of the running average of the particle sources [s].
+    two_way : bool
+        Let the particles act on the fluid.
+    flow : str
+        ``kepsilon`` (the k-epsilon solution) or ``log_law`` (an imposed rough-wall
+        log-law flow: one-way coupling, as the appendix of the reference study).
+    x_average_sources : bool
+        Average the particle sources along x before they reach the fluid.
+    """
+
+    interval: float = 1.0e-3
+    source_window: float = 0.05
+    two_way: bool = True
+    flow: str = "kepsilon"
+    x_average_sources: bool = True
+
+    def __post_init__(self) -> None:
+        check_types(self, "coupling")
+        check("coupling", "interval", self.interval, 1e-6 <= self.interval <= 0.1, "must be in [1e-6, 0.1] s")
+        check("coupling", "source_window", self.source_window, 0 <= self.source_window <= 100,
+              "must be in [0, 100] s")
+        check("coupling", "flow", self.flow, self.flow in FLOW_MODES, f"must be one of {', '.join(FLOW_MODES)}")
+
+
+@dataclass(frozen=True)
+class SupplyConfig:
+    """Sediment supply (DESIGN 4.5).
+
+    Parameters
+    ----------
+    q_s : float
+        Target transport rate per unit width [m2/s] (0 on an erodible bed: an output).
+    tolerance : float
+        Relative tolerance of the spin-up controller on q_s.
+    control_window : float
+        Averaging window of the controller [s].
+    min_spinup : float
+        Shortest spin-up [s], for the flow to adjust to the grains.
+    max_spinup : float
+        Longest spin-up [s]; the grain count is frozen then in any case.
+    initial_grains : int
+        Mobile grains at the start (0: estimated from q_s).
+    """
+
+    q_s: float = 5.21e-4
+    tolerance: float = 0.1
+    control_window: float = 0.25
+    min_spinup: float = 1.0
+    max_spinup: float = 5.0
+    initial_grains: int = 0
+
+    def __post_init__(self) -> None:
+        check_types(self, "supply")
+        check("supply", "q_s", self.q_s, 0 <= self.q_s <= 0.1, "must be in [0, 0.1] m2/s")
+        check("supply", "tolerance", self.tolerance, 0.005 <= self.tolerance <= 1, "must be in [0.005, 1]")
+        check("supply", "control_window", self.control_window, 0.01 <= self.control_window <= 100,
+              "must be in [0.01, 100] s")
+        check("supply", "max_spinup", self.max_spinup, 0 <= self.max_spinup <= 1e4, "must be in [0, 1e4] s")
+        check("supply", "min_spinup", self.min_spinup, 0 <= self.min_spinup <= self.max_spinup,
+              "must be in [0, supply.max_spinup] s")
+        check("supply", "initial_grains", self.initial_grains, 0 <= self.initial_grains <= 10_000_000,
+              "must be in [0, 1e7]")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Length and seed of a run.
+
+    Parameters
+    ----------
+    sim_time : float
+        Simulated time of the measured phase [s] (after the spin-up).
+    seed : int
+        Seed of every random choice (bed packing, grain placement, fluctuations).
+    """
+
+    sim_time: float = 2.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        check_types(self, "run")
+        check("run", "sim_time", self.sim_time, 0 < self.sim_time <= 1e5, "must be in (0, 1e5] s")
+        check("run", "seed", self.seed, 0 <= self.seed < 2 ** 31, "must be in [0, 2^31)")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What is written and how often (simulated time).
+
+    Parameters
+    ----------
+    profile_every : float
+        x-averaged fluid profiles and transport rate [s].
+    snapshot_every : float
+        Fluid fields and particle snapshots [s].
+    checkpoint_every : float
+        Checkpoints [s].
+    """
+
+    profile_every: float = 0.05
+    snapshot_every: float = 0.5
+    checkpoint_every: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_types(self, "output")
+        for name in ("profile_every", "snapshot_every", "checkpoint_every"):
+            value = getattr(self, name)
+            check("output", name, value, 1e-4 <= value <= 1e5, "must be in [1e-4, 1e5] s")
+
+
+@dataclass(frozen=True)
+class FlowSettings:
+    """The flow condition as a case file gives it (``[flow]``); see ``cfd.config.FlowConfig``.
+
+    ``roughness`` 0 means: equal to the grain diameter (DESIGN 3.1).
+    """
+
+    slope: float = 0.03
+    depth: float = 0.0385
+    roughness: float = 0.0
+    density: float = 1000.0
+    viscosity: float = 1.0e-6
+    gravity: float = 9.81
+    surface: str = "damped"
+
+    def __post_init__(self) -> None:
+        check_types(self, "flow")
+        check("flow", "slope", self.slope, 0 < self.slope < 0.5, "must be in (0, 0.5)")
+        check("flow", "depth", self.depth, 0.002 <= self.depth <= 100, "must be in [0.002, 100] m")
+        check("flow", "roughness", self.roughness, 0 <= self.roughness < self.depth,
+              "must be in [0, depth) m (0 = the grain diameter)")
+        check("flow", "density", self.density, 1 <= self.density <= 5000, "must be in [1, 5000] kg/m3")
+        check("flow", "viscosity", self.viscosity, 1e-8 <= self.viscosity <= 1e-2, "must be in [1e-8, 1e-2] m2/s")
+        check("flow", "gravity", self.gravity, 0.1 <= self.gravity <= 100, "must be in [0.1, 100] m/s2")
+        check("flow", "surface", self.surface, self.surface in ("damped", "symmetry"),
+              "must be one of damped, symmetry")
+
+
+SECTIONS: dict[str, type] = {
+    "flow": FlowSettings, "grid": GridConfig, "domain": DomainConfig, "particles": ParticleConfig,
+    "bed": BedConfig, "dem": DemConfig, "dispersion": DispersionConfig, "coupling": CouplingConfig,
+    "supply": SupplyConfig, "run": RunConfig, "output": OutputConfig,
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    """Every setting of one coupled run."""
+
+    name: str = "custom"
+    flow: FlowSettings = field(default_factory=FlowSettings)
+    grid: GridConfig = field(default_factory=GridConfig)
+    domain: DomainConfig = field(default_factory=DomainConfig)
+    particles: ParticleConfig = field(default_factory=ParticleConfig)
+    bed: BedConfig = field(default_factory=BedConfig)
+    dem: DemConfig = field(default_factory=DemConfig)
+    dispersion: DispersionConfig = field(default_factory=DispersionConfig)
+    coupling: CouplingConfig = field(default_factory=CouplingConfig)
+    supply: SupplyConfig = field(default_factory=SupplyConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def __post_init__(self) -> None:
+        check("case", "name", self.name, isinstance(self.name, str) and 0 < len(self.name) <= 100,
+              "must be a string of 1 to 100 characters")
+        steps = self.coupling.interval / self.dem.timestep
+        check("coupling", "interval", self.coupling.interval, abs(steps - round(steps)) < 1e-6 * steps
+              and round(steps) >= 1,
+              f"must be a positive whole multiple of dem.timestep = {self.dem.timestep} s")
+        check("bed", "kind", self.bed.kind, not (self.bed.kind == "erodible" and self.particles.model != "collision"),
+              "erodible needs particles.model = 'collision' (a deposit is a granular bed)")
+        check("particles", "density", self.particles.density, self.particles.density > self.flow.density,
+              f"must exceed the fluid density flow.density = {self.flow.density} kg/m3")
+        d = self.particles.diameter
+        check("particles", "diameter", d, d < 0.5 * self.flow.depth,
+              f"must be below half the depth flow.depth = {self.flow.depth} m")
+        check("domain", "length_x", self.domain.length_x, self.domain.length_x >= 4 * d,
+              f"must be at least 4 grain diameters ({4 * d} m)")
+        check("domain", "width", self.domain.width, self.domain.width >= 4 * d,
+              f"must be at least 4 grain diameters ({4 * d} m)")
+        y1 = self.fluid_grid(y_bottom=0.0).y_centres[0]
+        ks = self.roughness
+        check("grid", "ny", self.grid.ny, y1 > ks / 30.0,
+              f"gives a first cell centre {y1:.2e} m below k_s/30 = {ks / 30:.2e} m: use fewer cells or less stretching")
+
+    # -- derived -------------------------------------------------------------------
+    @property
+    def roughness(self) -> float:
+        """Equivalent roughness k_s [m]: the case's, or the grain diameter."""
+        return self.flow.roughness or self.particles.diameter
+
+    @property
+    def steps_per_interval(self) -> int:
+        return int(round(self.coupling.interval / self.dem.timestep))
+
+    @property
+    def shear_velocity(self) -> float:
+        return math.sqrt(self.flow.gravity * self.flow.depth * self.flow.slope)
+
+    @property
+    def shields(self) -> float:
+        """Shields number of the clear-water bed shear, u*^2 / ((sigma/rho - 1) g d)."""
+        s = self.particles.density / self.flow.density
+        return self.shear_velocity ** 2 / ((s - 1.0) * self.flow.gravity * self.particles.diameter)
+
+    def flow_config(self, bed: str = "rough_wall") -> FlowConfig:
+        f = self.flow
+        return FlowConfig(slope=f.slope, depth=f.depth, roughness=self.roughness, density=f.density,
+                          viscosity=f.viscosity, gravity=f.gravity, surface=f.surface, bed=bed,
+                          sediment_density=self.particles.density, constants=KEpsilonConstants())
+
+    def fluid_grid(self, y_bottom: float = 0.0) -> Grid:
+        return Grid(length_x=self.domain.length_x, nx=self.grid.nx, depth=self.flow.depth, ny=self.grid.ny,
+                    stretching=self.grid.stretching, y_bottom=y_bottom)
+
+    # -- (de)serialisation ---------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name}
+        for name in SECTIONS:
+            out[name] = dataclasses.asdict(getattr(self, name))
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    def replace(self, **sections: dict[str, Any]) -> "Case":
+        """A variant: ``case.replace(particles={"model": "collision"})``."""
+        return case_from_dict(_merge(self.to_dict(), sections))
+
+
+def _merge(base: dict, update: dict) -> dict:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key].update(value)
+        else:
+            out[key] = value
+    return out
+
+
+def _build_section(name: str, cls: type, values: Any) -> Any:
+    if not isinstance(values, dict):
+        raise ConfigError(f"[{name}] must be a table of settings, got {values!r}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"[{name}] has no setting {unknown[0]!r}; known settings: {', '.join(sorted(known))}")
+    try:
+        return cls(**values)
+    except TypeError as exc:  # e.g. a value whose type makes a comparison fail
+        raise ConfigError(f"[{name}]: {exc}") from None
+
+
+def case_from_dict(data: dict[str, Any]) -> Case:
+    """Build and check a case from nested plain data (a parsed TOML file)."""
+    if not isinstance(data, dict):
+        raise ConfigError("a case must be a table of tables")
+    unknown = sorted(set(data) - set(SECTIONS) - {"name", "description"})
+    if unknown:
+        raise ConfigError(f"unknown table or key {unknown[0]!r}; known: name, description, {', '.join(SECTIONS)}")
+    kwargs: dict[str, Any] = {}
+    if "name" in data:
+        kwargs["name"] = data["name"]
+    for name, cls in SECTIONS.items():
+        if name in data:
+            kwargs[name] = _build_section(name, cls, data[name])
+    try:
+        return Case(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def load_case(path: str | Path) -> Case:
+    """Read a case file; errors name the file and the setting."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"case file {str(path)!r} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"case file {str(path)!r} is not valid TOML: {exc}") from None
+    data.setdefault("name", path.stem)
+    try:
+        return case_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path.name}: {exc}") from None

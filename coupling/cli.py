@@ -1,0 +1,328 @@
+"""The ``bedload`` command line.
+
+Subcommands: run, cases, report, verify, clearwater, bench, doctor. A user mistake (a
+bad setting, a missing file, an existing run directory) ends with exit code 2 and one
+message, never a traceback; a run stopped by a guard ends with exit code 3 and its
+reason; a failure of the engine is reported with its ERROR line and the command that
+caused it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+EXIT_USAGE = 2
+EXIT_STOPPED = 3
+
+log = logging.getLogger("bedload")
+
+
+class UserError(Exception):
+    """A mistake of the user: reported in one line, exit code 2."""
+
+
+# -- cases -------------------------------------------------------------------------------
+def builtin_case_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("cases").iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_case(spec: str | None):
+    from .case import load_case
+
+    spec = spec or "default"
+    path = Path(spec)
+    if spec.endswith(".toml") or path.exists():
+        if not path.is_file():
+            raise UserError(f"case file {spec!r} does not exist")
+        return load_case(path)
+    if spec not in builtin_case_names():
+        raise UserError(f"unknown case {spec!r}: built-in cases are {', '.join(builtin_case_names())} "
+                        "(or give a .toml file)")
+    with resources.as_file(resources.files("cases").joinpath(f"{spec}.toml")) as p:
+        return load_case(p)
+
+
+def cmd_cases(args) -> int:
+    from .case import Case
+
+    rows = []
+    for name in builtin_case_names():
+        case = resolve_case(name)
+        rows.append({"case": name, "model": case.particles.model, "bed": case.bed.kind, "slope": case.flow.slope,
+                     "depth": case.flow.depth, "diameter": case.particles.diameter, "q_s": case.supply.q_s,
+                     "shields": round(case.shields, 4), "sim_time": case.run.sim_time})
+    if args.defaults:
+        data = Case().to_dict()
+        print(json.dumps(data, indent=2) if args.json else _toml_dump(data))
+        return 0
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"{'case':<8}{'model':<11}{'bed':<10}{'slope':>7}{'depth[m]':>10}{'q_s[m2/s]':>11}{'Shields':>9}"
+          f"{'sim_time[s]':>12}")
+    for r in rows:
+        print(f"{r['case']:<8}{r['model']:<11}{r['bed']:<10}{r['slope']:>7.3f}{r['depth']:>10.4f}"
+              f"{r['q_s']:>11.3e}{r['shields']:>9.3f}{r['sim_time']:>12.1f}")
+    return 0
+
+
+def _toml_dump(data: dict) -> str:
+    lines = [f'name = "{data["name"]}"']
+    for section, values in data.items():
+        if not isinstance(values, dict):
+            continue
+        lines.append(f"\n[{section}]")
+        for k, v in values.items():
+            lines.append(f"{k} = {json.dumps(v)}")
+    return "\n".join(lines)
+
+
+# -- run -----------------------------------------------------------------------------------
+def _mpi_comm():
+    """The MPI communicator when launched under mpirun with more than one rank, else None."""
+    if not any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")):
+        return None
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        raise UserError("this run was started by mpirun but mpi4py is not installed: pip install mpi4py") from None
+    return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
+
+
+def cmd_run(args) -> int:
+    if args.ranks and args.ranks > 1 and not os.environ.get("OMPI_COMM_WORLD_SIZE"):
+        return _launch_mpi(args.ranks)
+    from .case import ConfigError
+    from .run import Run, RunDirectoryExists
+
+    try:
+        case = resolve_case(args.case)
+        changes = {}
+        if args.model:
+            changes["particles"] = {"model": args.model}
+        if args.sim_time is not None:
+            changes["run"] = {"sim_time": args.sim_time}
+        if args.seed is not None:
+            changes.setdefault("run", {})["seed"] = args.seed
+        if changes:
+            case = case.replace(**changes)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    out = Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
+    comm = _mpi_comm()
+    rank = 0 if comm is None else comm.Get_rank()
+    if rank == 0:
+        if out.exists() and any(out.iterdir()) and not args.force:
+            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "run.log").unlink(missing_ok=True)
+    _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
+    try:
+        from .guards import preflight
+        for warning in preflight(case):
+            log.warning("%s", warning)
+        run = Run(case, out, comm=comm, progress=not args.no_progress, force=True,
+                  command=" ".join(sys.argv))
+        summary = run.execute()
+    except RunDirectoryExists as exc:
+        raise UserError(str(exc)) from None
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    if rank != 0:
+        return 0
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(_format_summary(summary, out))
+    return 0 if summary.get("stop_reason") in ("stop_time",) else EXIT_STOPPED
+
+
+def _format_summary(s: dict, out: Path) -> str:
+    def f(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+    lines = [f"{s['case']} ({s['model']} model, {s['bed']} bed): {s['stop_reason']}",
+             f"  measured {s['sim_time']:.2f} s after {s['spinup_time']:.2f} s spin-up, {s['n_mobile']} mobile grains",
+             f"  U_mean = {s['U_mean']:.4f} m/s (clear water {s['U_mean_clear_water']:.4f}), "
+             f"u* = {s['u_star']:.4f} m/s, Shields = {s['shields']:.3f}",
+             f"  q_s = {s['q_s']:.3e} m2/s (target {f(s['q_s_target'], '.3e')}), "
+             f"H_mean = {f(s['H_mean'], '.4f')} m, H_max = {f(s['H_max'], '.4f')} m",
+             f"  grain contacts = {s['grain_contacts']:.1f}, steady = {s['steady_state'].get('steady')}, "
+             f"wall time {s['wall_time']:.1f} s",
+             f"  results in {out}/"]
+    return "\n".join(lines)
+
+
+def _launch_mpi(ranks: int) -> int:
+    import shutil
+
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        raise UserError("--ranks needs mpirun (apt-get install openmpi-bin) and mpi4py")
+    cleaned, skip = [], False
+    for a in sys.argv[1:]:
+        if skip:
+            skip = False
+            continue
+        if a == "--ranks":
+            skip = True
+            continue
+        if a.startswith("--ranks="):
+            continue
+        cleaned.append(a)
+    from .doctor import mpi_env
+    cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "coupling.cli"] + cleaned
+    return subprocess.call(cmd, env=mpi_env())
+
+
+def _log_to(path: Path | None, quiet: bool) -> None:
+    root = logging.getLogger()
+    root.setLevel(logging.INFO)
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if path is not None:
+        fh = logging.FileHandler(path)
+        fh.setFormatter(fmt)
+        root.addHandler(fh)
+    sh = logging.StreamHandler(sys.stderr)
+    sh.setLevel(logging.WARNING)
+    sh.setFormatter(logging.Formatter("bedload: %(levelname)s: %(message)s"))
+    root.addHandler(sh)
+
+
+# -- other commands -------------------------------------------------------------------------
+def cmd_doctor(args) -> int:
+    from .doctor import diagnose, format_report
+
+    report = diagnose()
+    print(json.dumps(report) if args.json else format_report(report))
+    return 0 if report["usable"] else 1
+
+
+def cmd_clearwater(args) -> int:
+    from cfd.clearwater import clearwater_json
+
+    try:
+        result = clearwater_json(slope=args.slope, depth=args.depth, ks=args.ks, nx=args.nx, ny=args.ny)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"u* = {result['u_star']:.5f} m/s, U_mean = {result['U_mean']:.5f} m/s")
+    p = result["profile"]
+    print(f"{'y[m]':>10}{'U[m/s]':>10}{'k[m2/s2]':>12}{'eps[m2/s3]':>12}{'nu_t[m2/s]':>12}{'-uv[m2/s2]':>12}")
+    for row in zip(p["y"], p["U"], p["k"], p["eps"], p["nu_t"], p["reynolds_stress"]):
+        print(f"{row[0]:>10.5f}{row[1]:>10.4f}{row[2]:>12.3e}{row[3]:>12.3e}{row[4]:>12.3e}{row[5]:>12.3e}")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import format_checks, run_checks
+
+    checks = run_checks(only=args.only)
+    print(json.dumps(checks) if args.json else format_checks(checks))
+    return 0 if all(c["passed"] for c in checks) else 1
+
+
+def cmd_report(args) -> int:
+    from .report import make_report
+
+    for d in args.run_dirs:
+        if not (Path(d) / "run.h5").is_file():
+            raise UserError(f"{d!r} is not a run directory (no run.h5)")
+    if args.observations and not Path(args.observations).is_file():
+        raise UserError(f"observations file {args.observations!r} does not exist")
+    try:
+        page = make_report([Path(d) for d in args.run_dirs], out=Path(args.out), observations=args.observations)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    print(page)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import format_bench, run_bench
+
+    result = run_bench(case_name=args.case, quick=args.quick, ranks=args.ranks)
+    print(json.dumps(result) if args.json else format_bench(result))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bedload", description="CFD-DEM bed-load transport on LIGGGHTS")
+    sub = parser.add_subparsers(dest="command")
+
+    p = sub.add_parser("run", help="run a case (default: the built-in default case)")
+    p.add_argument("case", nargs="?", help="built-in case name or a .toml file")
+    p.add_argument("--model", choices=["saltation", "collision"])
+    p.add_argument("--sim-time", type=float, help="simulated time of the measured phase [s]")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", help="run directory (default runs/CASE-MODEL)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing run directory")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (last line)")
+    p.add_argument("--ranks", type=int, default=0, help="launch on N MPI ranks through mpirun")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("cases", help="list the built-in cases")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--defaults", action="store_true", help="print every setting with its default")
+    p.set_defaults(func=cmd_cases)
+
+    p = sub.add_parser("report", help="figures and a report page for run directories")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--observations", help="CSV of measured profiles (y, U) or transport rates")
+    p.add_argument("--out", default="report")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("verify", help="the verification suite")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--only", nargs="*", help="names of the checks to run")
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("clearwater", help="steady clear-water k-epsilon solution")
+    p.add_argument("--slope", type=float, required=True)
+    p.add_argument("--depth", type=float, required=True)
+    p.add_argument("--ks", type=float, default=0.005)
+    p.add_argument("--nx", type=int, default=1)
+    p.add_argument("--ny", type=int, default=48)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_clearwater)
+
+    p = sub.add_parser("bench", help="benchmark: coupled run against LIGGGHTS alone")
+    p.add_argument("--case", default="default")
+    p.add_argument("--quick", action="store_true", help="tiny configuration (for tests)")
+    p.add_argument("--ranks", type=int, default=2)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("doctor", help="check the installation")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_doctor)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except UserError as exc:
+        print(f"bedload: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("bedload: interrupted; results written so far are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

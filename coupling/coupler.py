@@ -1,0 +1,312 @@
+"""The coupler: the one object that knows both phases, and owns the order of an interval.
+
+One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM:
+
+1. read the mobile grains from LIGGGHTS (zero-copy views, fetched anew each interval);
+2. interpolate U, V, k, eps, nu_t, dU/dy to the grains; draw the turbulent fluctuations;
+3. compute the drag F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r, u_r = U + u' - u_p, and write it
+   to the drag hook;
+4. advance LIGGGHTS n_DEM steps;
+5. project to the cells: the impulse each grain received from the drag, the grain volumes
+   and the particle turbulence source;
+6. average the sources in time and advance the fluid by dt_c;
+7. record statistics (the callers' business: see ``coupling.statistics``).
+
+Momentum exchange. Velocity Verlet gives the first half-kick of a run with the force of
+the previous step: without a setup run, the drag written now acts for (n_DEM - 1/2)
+steps and the previous drag for the first half step. The coupler accounts for exactly
+that, so the impulse the fluid loses in an interval is the impulse LIGGGHTS gave the
+grains, to round-off (the spanwise drag component has no counterpart in the spanwise-
+averaged fluid; its mean vanishes by symmetry).
+
+Source averaging. The fluid receives the running average (time constant
+``source_window``) of the projected sources, corrected by a zero-sum redistribution so
+that the total force it receives in each interval is the instantaneous total: averaged
+shape, exact momentum. The correction is spread with the averaged grain volume.
+
+MPI. Each rank handles its own grains; the cell totals (a few hundred numbers) are
+summed over the ranks, and every rank advances an identical fluid.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cfd.grid import Grid
+from cfd.loglaw import LogLawFlow
+from cfd.solver import FlowModel
+from cfd.state import Sources
+
+from .case import Case
+from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
+from .dispersion import DispersionParameters, EddyDispersion, particle_turbulence_source
+from .drag import drag_force
+from .exchange import interpolate_fields, project_to_cells
+from .liggghts import Liggghts
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Exchange:
+    """Momentum exchanged over the last interval [N s], summed over all ranks.
+
+    ``particles`` is the impulse LIGGGHTS gave the grains through the drag hook,
+    ``fluid`` the impulse the fluid received from the sources (x, y components).
+    """
+
+    particles: np.ndarray
+    fluid: np.ndarray
+
+    @property
+    def relative_error(self) -> float:
+        scale = float(np.max(np.abs(self.particles))) or 1.0
+        return float(np.max(np.abs(self.particles + self.fluid))) / scale
+
+
+@dataclass
+class GrainSample:
+    """The mobile grains of this rank at the start of the last interval (copies).
+
+    Positions in fluid coordinates (y above the fluid bed level).
+    """
+
+    ids: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    fluid_u: np.ndarray
+    fluid_v: np.ndarray
+    drag: np.ndarray
+
+
+def centred_velocity(U: np.ndarray) -> np.ndarray:
+    """U of the staggered grid (x-faces) averaged to the cell centres."""
+    return 0.5 * (U + np.roll(U, -1, axis=1))
+
+
+def velocity_gradient(grid: Grid, U_c: np.ndarray, u_star: np.ndarray | None, kappa: float) -> np.ndarray:
+    """dU/dy at the cell centres; at the first centre the wall function's u*/(kappa y_1)."""
+    dUdy = np.gradient(U_c, grid.y_centres, axis=0)
+    if u_star is not None:
+        y1 = grid.y_centres[0] - grid.y_bottom
+        dUdy[0] = np.abs(u_star) / (kappa * y1)
+    return dUdy
+
+
+class Coupler:
+    """Both phases of one case and the exchange between them.
+
+    Parameters
+    ----------
+    case : Case
+        Every setting of the run.
+    lmp : Liggghts
+        An open LIGGGHTS instance (serial, or on the communicator ``lmp.comm``).
+    """
+
+    def __init__(self, case: Case, lmp: Liggghts):
+        self.case = case
+        self.lmp = lmp
+        self.comm = lmp.comm
+        flow = case.flow
+        self.dem = GranularBed(lmp, case.particles, case.bed, case.domain, case.dem,
+                               FluidFacts(slope=flow.slope, depth=flow.depth, density=flow.density,
+                                          gravity=flow.gravity), seed=case.run.seed)
+        self.bed_facts: BedFacts = self.dem.build()
+        bottom = self.bed_facts.fluid_bottom
+        self.grid = case.fluid_grid(y_bottom=bottom)
+        bed_condition = "rough_wall" if bottom == 0.0 else "no_slip"
+        self.flow_config = case.flow_config(bed=bed_condition)
+        if case.coupling.flow == "log_law":
+            self.flow = LogLawFlow(self.grid, self.flow_config)
+        else:
+            self.flow = FlowModel(self.grid, self.flow_config)
+            if bottom == 0.0:
+                self.flow.solve_steady()
+        d = case.dispersion
+        self.dispersion = EddyDispersion(case.run.seed + 1000003, DispersionParameters(
+            c_u=max(d.c_u, 1e-12), c_v=max(d.c_v, 1e-12), lifetime_factor=d.lifetime_factor,
+            redraw_every_step=d.redraw_every_step))
+        self.volumes = self.grid.volumes(case.domain.width)
+        self.grain_volume = case.particles.volume
+        self.n_steps = case.steps_per_interval
+        self.interval = self.n_steps * case.dem.timestep
+        shape = (self.grid.ny, self.grid.nx)
+        self._avg_force = np.zeros(shape + (2,))
+        self._avg_volume = np.zeros(shape)
+        self._avg_work = np.zeros(shape)
+        self._have_average = False
+        self.needs_setup = True
+        self.time = 0.0
+        self.intervals = 0
+        self.exchange = Exchange(np.zeros(2), np.zeros(2))
+        self.sample: GrainSample | None = None
+        self.concentration = np.zeros(shape)
+        self.sources = Sources.zeros(self.grid)
+        self._dem_time0 = self.lmp.timestep * case.dem.timestep
+
+    # -- MPI helpers ---------------------------------------------------------------
+    def allreduce(self, array: np.ndarray) -> np.ndarray:
+        if self.comm is None:
+            return array
+        from mpi4py import MPI
+        out = np.empty_like(array)
+        self.comm.Allreduce(np.ascontiguousarray(array), out, op=MPI.SUM)
+        return out
+
+    @property
+    def rank(self) -> int:
+        return 0 if self.comm is None else self.comm.Get_rank()
+
+    # -- fluid fields at the grains --------------------------------------------------
+    def fluid_fields(self) -> dict[str, np.ndarray]:
+        """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow."""
+        s = self.flow.state
+        U_c = centred_velocity(s.U)
+        V_c = 0.5 * (s.V[:-1] + s.V[1:])
+        nu_t = self.flow.eddy_viscosity()
+        u_star = None
+        if self.grid.y_bottom == 0.0:
+            u_star = self.flow.wall_shear_velocity(U_c[0])
+        dUdy = velocity_gradient(self.grid, U_c, u_star, self.flow_config.constants.kappa)
+        return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy,
+                "C": self.concentration}
+
+    # -- one interval --------------------------------------------------------------
+    def step(self) -> None:
+        """Advance both phases by one coupling interval."""
+        case, lmp = self.case, self.lmp
+        p = case.particles
+        rho, nu = case.flow.density, case.flow.viscosity
+        types = lmp.atom_array("type")
+        mobile = np.flatnonzero(types == MOBILE_TYPE)
+        pos = lmp.atom_array("x")[mobile]
+        vel = lmp.atom_array("v")[mobile]
+        ids = lmp.atom_array("id")[mobile]
+        x = pos[:, 0] % case.domain.length_x
+        y = pos[:, 1] - self.dem.y_origin
+        roughness = self.flow_config.roughness if self.grid.y_bottom == 0.0 else None
+        at = interpolate_fields(self.grid, self.fluid_fields(), x, y, log_law_roughness=roughness)
+        if case.dispersion.enabled and len(ids):
+            u_f, v_f = self.dispersion.sample(ids, at["k"], at["eps"], at["nu_t"], at["dUdy"], self.interval)
+            if case.dispersion.c_u == 0.0:
+                u_f = np.zeros_like(u_f)
+            if case.dispersion.c_v == 0.0:
+                v_f = np.zeros_like(v_f)
+        else:
+            u_f = v_f = np.zeros(len(ids))
+        u_mean_rel = np.column_stack([at["U"] - vel[:, 0], at["V"] - vel[:, 1], -vel[:, 2]])
+        u_rel = u_mean_rel.copy()
+        u_rel[:, 0] += u_f
+        u_rel[:, 1] += v_f
+        voidage = np.clip(1.0 - at["C"], 0.3, 1.0) if p.drag_law == "di_felice" else None
+        force = drag_force(u_rel, p.diameter, rho, nu, p.drag_law, voidage)
+        fluct = np.column_stack([u_f, v_f])
+        if case.coupling.two_way and case.dispersion.enabled and len(ids):
+            work = particle_turbulence_source(u_mean_rel[:, :2], fluct, p.diameter, rho, nu, p.drag_law,
+                                              voidage)
+        else:
+            work = np.zeros(len(ids))
+
+        drag_view = lmp.fix_array("drag")
+        old = drag_view[mobile].copy()
+        dt = case.dem.timestep
+        n = self.n_steps
+        if self.needs_setup:
+            impulse = n * dt * force
+        else:
+            impulse = dt * ((n - 0.5) * force + 0.5 * old)
+        drag_view[mobile] = force
+        self.sample = GrainSample(ids.copy(), x, y, pos[:, 2].copy(), vel[:, 0].copy(), vel[:, 1].copy(),
+                                  vel[:, 2].copy(), at["U"] + u_f, at["V"] + v_f, force)
+
+        self.dem.run(n, setup=self.needs_setup)
+        self.needs_setup = False
+
+        # grains to cells: impulse over the interval (as a mean force), volumes, work
+        per_grain = np.column_stack([impulse[:, 0] / self.interval, impulse[:, 1] / self.interval,
+                                     np.full(len(ids), self.grain_volume), work])
+        cells = self.allreduce(project_to_cells(self.grid, x, y, per_grain, p.diameter))
+        force_cells, volume_cells, work_cells = cells[..., :2], cells[..., 2], cells[..., 3]
+        if case.coupling.x_average_sources and self.grid.nx > 1:
+            force_cells = np.broadcast_to(force_cells.mean(axis=1, keepdims=True), force_cells.shape).copy()
+            volume_cells = np.broadcast_to(volume_cells.mean(axis=1, keepdims=True), volume_cells.shape).copy()
+            work_cells = np.broadcast_to(work_cells.mean(axis=1, keepdims=True), work_cells.shape).copy()
+        delivered = self._average_sources(force_cells, volume_cells, work_cells)
+
+        particle_impulse = self.allreduce(impulse[:, :2].sum(axis=0))
+        C = np.clip(self._avg_volume / self.volumes, 0.0, 0.95)
+        self.concentration = C
+        if case.coupling.two_way:
+            F_fluid = -delivered / self.volumes[..., None]
+            S_k = self._avg_work / (rho * (1.0 - C) * self.volumes)
+            self.sources = Sources(F_x=F_fluid[..., 0], F_y=F_fluid[..., 1], S_k=S_k, C=C)
+        else:
+            self.sources = Sources.zeros(self.grid)
+        fluid_impulse = np.array([np.sum(self.sources.F_x * self.volumes),
+                                  np.sum(self.sources.F_y * self.volumes)]) * self.interval
+        if not case.coupling.two_way:
+            fluid_impulse = -particle_impulse  # the fluid is held fixed: nothing is exchanged
+        self.exchange = Exchange(particle_impulse, fluid_impulse)
+        self.flow.advance(self.interval, self.sources)
+        self.intervals += 1
+        self.time = self.intervals * self.interval
+        dem_time = self.lmp.timestep * dt - self._dem_time0
+        if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
+            raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
+
+    def _average_sources(self, force, volume, work) -> np.ndarray:
+        """Running averages of the sources; returns the force to deliver (cell totals, x and y)."""
+        window = self.case.coupling.source_window
+        a = 1.0 if (window <= 0.0 or not self._have_average) else min(1.0, self.interval / window)
+        self._avg_force += a * (force - self._avg_force)
+        self._avg_volume += a * (volume - self._avg_volume)
+        self._avg_work += a * (work - self._avg_work)
+        self._have_average = True
+        delivered = self._avg_force.copy()
+        missing = force.sum(axis=(0, 1)) - delivered.sum(axis=(0, 1))
+        total_volume = self._avg_volume.sum()
+        if total_volume > 0.0:
+            delivered += missing[None, None, :] * (self._avg_volume / total_volume)[..., None]
+        else:
+            delivered = force.copy()
+        return delivered
+
+    # -- grain supply ----------------------------------------------------------------
+    def add_grains(self, n: int) -> int:
+        made = self.dem.add_grains(n)
+        if made:
+            self.needs_setup = True
+        return made
+
+    def remove_grains(self, n: int) -> int:
+        gone = self.dem.remove_grains(n)
+        if gone:
+            self.needs_setup = True
+        return gone
+
+    # -- state for checkpoints ---------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
+                "avg_force": self._avg_force.copy(), "avg_volume": self._avg_volume.copy(),
+                "avg_work": self._avg_work.copy(), "have_average": self._have_average,
+                "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.flow.load_state_dict(state["flow"])
+        self.dispersion.load_state_dict(state["dispersion"])
+        self._avg_force = np.array(state["avg_force"])
+        self._avg_volume = np.array(state["avg_volume"])
+        self._avg_work = np.array(state["avg_work"])
+        self._have_average = bool(state["have_average"])
+        self.time = float(state["time"])
+        self.intervals = int(state["intervals"])
+        self.dem.rng.bit_generator.state = state["dem_rng"]

@@ -1,0 +1,83 @@
+"""Run guards checked before a run (DESIGN 4.3; issue "Reliability").
+
+- DEM time step against the Hertz contact time (at least ``MIN_STEPS_PER_CONTACT`` steps
+  per contact) and the Rayleigh time (at most ``MAX_RAYLEIGH_FRACTION`` of it);
+- coupling interval against the grain response time tau_p (at most a tenth of it);
+- fluid CFL number of the explicit streamwise terms (nx > 1).
+
+A violation raises ``ConfigError`` with a suggested value; a marginal setting gives a
+warning. Formulas: Hertz contact time t_c = 2.87 (m*^2 / (R* E*^2 v))^(1/5)
+(Johnson 1985), with m* = m/2, R* = R/2, E* = E / (2 (1 - nu^2)) for two equal grains
+and the impact speed v taken as 10 u*; Rayleigh time T_R = pi R sqrt(rho_p/G) /
+(0.1631 nu + 0.8766), G = E / (2 (1 + nu)) (Ning & Thornton); tau_p = w_s (sigma + C_M rho)
+/ ((sigma - rho) g), w_s the terminal velocity.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .case import Case
+from .config import ConfigError
+
+MIN_STEPS_PER_CONTACT = 20
+MAX_RAYLEIGH_FRACTION = 0.3
+MAX_INTERVAL_OVER_RESPONSE = 0.1
+MAX_CFL = 0.5
+
+
+def hertz_contact_time(case: Case, impact_speed: float | None = None) -> float:
+    p = case.particles
+    m = p.inertial_density(case.flow.density) * p.volume
+    r = 0.5 * p.diameter
+    e_star = p.youngs_modulus / (2.0 * (1.0 - p.poisson_ratio ** 2))
+    v = impact_speed or 10.0 * case.shear_velocity
+    return 2.87 * ((0.5 * m) ** 2 / (0.5 * r * e_star ** 2 * v)) ** 0.2
+
+
+def rayleigh_time(case: Case) -> float:
+    p = case.particles
+    shear_modulus = p.youngs_modulus / (2.0 * (1.0 + p.poisson_ratio))
+    rho_p = p.inertial_density(case.flow.density)
+    return math.pi * 0.5 * p.diameter * math.sqrt(rho_p / shear_modulus) / (0.1631 * p.poisson_ratio + 0.8766)
+
+
+def response_time(case: Case) -> float:
+    from .drag import terminal_velocity
+
+    p, f = case.particles, case.flow
+    w_s = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity, f.gravity)
+    return w_s * p.inertial_density(f.density) / ((p.density - f.density) * f.gravity)
+
+
+def preflight(case: Case) -> list[str]:
+    """Check the guards; raise ``ConfigError`` on a violation, return warnings."""
+    warnings = []
+    dt = case.dem.timestep
+    t_c = hertz_contact_time(case)
+    if dt > t_c / MIN_STEPS_PER_CONTACT:
+        raise ConfigError(f"dem.timestep = {dt} s resolves a Hertz contact (t_c = {t_c:.3e} s) with only "
+                          f"{t_c / dt:.1f} steps; at least {MIN_STEPS_PER_CONTACT} are needed: use "
+                          f"dem.timestep <= {t_c / MIN_STEPS_PER_CONTACT:.2e} s or a softer particles.youngs_modulus")
+    t_r = rayleigh_time(case)
+    if dt > MAX_RAYLEIGH_FRACTION * t_r:
+        raise ConfigError(f"dem.timestep = {dt} s exceeds {MAX_RAYLEIGH_FRACTION} of the Rayleigh time "
+                          f"{t_r:.3e} s: use dem.timestep <= {MAX_RAYLEIGH_FRACTION * t_r:.2e} s")
+    tau = response_time(case)
+    interval = case.coupling.interval
+    if interval > MAX_INTERVAL_OVER_RESPONSE * tau:
+        raise ConfigError(f"coupling.interval = {interval} s is more than {MAX_INTERVAL_OVER_RESPONSE} of the "
+                          f"grain response time {tau:.3e} s: use coupling.interval <= "
+                          f"{MAX_INTERVAL_OVER_RESPONSE * tau:.2e} s (a whole multiple of dem.timestep)")
+    if case.grid.nx > 1:
+        u_max = 1.5 * case.shear_velocity / 0.41 * math.log(30.0 * case.flow.depth / case.roughness)
+        dx = case.domain.length_x / case.grid.nx
+        cfl = u_max * interval / dx
+        if cfl > MAX_CFL:
+            raise ConfigError(f"grid.nx = {case.grid.nx} gives a fluid CFL number {cfl:.2f} > {MAX_CFL} with "
+                              f"coupling.interval = {interval} s: use grid.nx <= "
+                              f"{int(MAX_CFL * case.domain.length_x / (u_max * interval))} or a shorter interval")
+    if t_c / dt < 1.5 * MIN_STEPS_PER_CONTACT:
+        warnings.append(f"dem.timestep = {dt} s gives {t_c / dt:.0f} steps per contact (>= {1.5 * MIN_STEPS_PER_CONTACT:.0f} "
+                        "recommended)")
+    return warnings

@@ -1,0 +1,365 @@
+"""``bedload run``: spin-up, measured phase, output, summary.
+
+A run directory holds ``run.h5`` (see ``coupling.output``), ``summary.json``, ``run.log``
+(this process's log), ``liggghts.log`` (the engine's) and ``journal.in`` (every LIGGGHTS
+command sent, flushed before it is executed, so that a command that kills the engine
+can be named).
+
+The run has two phases. During spin-up the supply controller (``coupling.supply``)
+sets the number of mobile grains so that q_s meets the case's supply; the grain count is
+then frozen and the measured phase runs ``run.sim_time`` seconds, over which the particle
+statistics are accumulated. On an erodible bed there is no spin-up control: the
+transport is an output; the first ``supply.max_spinup`` seconds are spin-up all the same.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import time as wallclock
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .case import Case
+from .coupler import Coupler
+from .liggghts import Liggghts, version_line
+from .output import RunFile, write_json_atomic
+from .simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
+from .statistics import ParticleStatistics
+from .supply import SupplyController, initial_grain_count
+
+log = logging.getLogger(__name__)
+
+VERSION = "0.1.0"
+RUNAWAY_SPEED = 50.0  # [m/s]: a grain this fast means the DEM has blown up
+CONTACT_EVERY = 20  # intervals between engine contact counts
+
+
+class RunDirectoryExists(FileExistsError):
+    """The output directory exists and ``force`` was not given."""
+
+
+@dataclass
+class PhaseRecorder:
+    """Accumulates q_s between profile records, and the per-record series."""
+
+    q_sum: float = 0.0
+    q_n: int = 0
+    records: list = field(default_factory=list)
+
+
+def depth_mean(grid, U_c: np.ndarray) -> float:
+    """Depth-mean velocity over the water column above the bed level y = 0 [m/s]."""
+    profile = U_c.mean(axis=1)
+    above = grid.y_centres > 0.0
+    return float(np.sum(profile[above] * grid.dy[above]) / np.sum(grid.dy[above]))
+
+
+class Run:
+    """One coupled run of a case into a run directory.
+
+    Parameters
+    ----------
+    case : Case
+    out_dir : Path
+    comm : mpi4py communicator or None
+    progress : bool
+        Show a progress bar on standard error.
+    force : bool
+        Overwrite an existing run directory.
+    """
+
+    def __init__(self, case: Case, out_dir: Path, comm=None, progress: bool = True, force: bool = False,
+                 command: str = ""):
+        self.case = case
+        self.out = Path(out_dir)
+        self.comm = comm
+        self.rank = 0 if comm is None else comm.Get_rank()
+        self.progress = progress and self.rank == 0
+        self.command = command
+        if self.rank == 0:
+            if self.out.exists() and any(self.out.iterdir()) and not force:
+                raise RunDirectoryExists(f"run directory {str(self.out)!r} exists; use --force to overwrite "
+                                         "or --out to choose another")
+            self.out.mkdir(parents=True, exist_ok=True)
+            for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log", "liggghts.log.screen"):
+                (self.out / stale).unlink(missing_ok=True)
+        if comm is not None:
+            comm.Barrier()
+        self._signal = None
+
+    # -- setup -----------------------------------------------------------------------
+    def _open(self) -> None:
+        case = self.case
+        self.lmp = Liggghts(self.out / "liggghts.log", comm=self.comm, journal=self.out / "journal.in")
+        self.coupler = Coupler(case, self.lmp)
+        c = self.coupler
+        d = case.particles.diameter
+        self.stats = ParticleStatistics(depth=case.flow.depth, y_low=c.grid.y_bottom - 0.5 * d,
+                                        bin_width=d / 4.0, area=case.domain.length_x * case.domain.width,
+                                        grain_volume=case.particles.volume,
+                                        near_bed=c.bed_facts.crest_level - c.dem.y_origin + 0.75 * d)
+        fixed = case.bed.kind == "fixed"
+        self.controller = SupplyController(case.supply.q_s, case.supply.tolerance, case.supply.control_window,
+                                           case.supply.max_spinup, case.supply.min_spinup)
+        if not fixed or case.supply.q_s == 0.0:
+            self.controller.frozen = True
+        self.file = None
+        if self.rank == 0:
+            self.file = RunFile(self.out / "run.h5")
+            bed = c.bed_facts
+            self.file.write_header(
+                {"case": case.to_json(), "case_name": case.name, "model": case.particles.model,
+                 "bedload_version": VERSION, "liggghts_version": version_line(self.out / "liggghts.log") or "",
+                 "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                 "command": self.command, "seed": case.run.seed},
+                c.grid, {"n_bed": bed.n_bed, "crest_level": bed.crest_level - c.dem.y_origin,
+                         "packing": bed.packing, "coverage": bed.coverage, "y_origin": c.dem.y_origin,
+                         "fluid_bottom": bed.fluid_bottom, "n_deposit": bed.n_deposit})
+        self.clear_U_mean = depth_mean(c.grid, 0.5 * (c.flow.state.U + np.roll(c.flow.state.U, -1, axis=1)))
+        if fixed and case.supply.q_s > 0.0:
+            n0 = case.supply.initial_grains or initial_grain_count(
+                case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
+                0.6 * self.clear_U_mean)
+            made = c.add_grains(n0)
+            log.info("spin-up starts with %d mobile grains", made)
+        self.measuring = False
+        self.phase = PhaseRecorder()
+        self.snapshot_index = 0
+        self.measure_start = 0.0
+
+    # -- callbacks ---------------------------------------------------------------------
+    def _q_s(self) -> float:
+        s = self.coupler.sample
+        q = self.stats.transport_rate(s.u) if s is not None else 0.0
+        return float(self.coupler.allreduce(np.array([q]))[0]) if self.comm is not None else q
+
+    def _every_interval(self, sim: Simulation) -> None:
+        c = self.coupler
+        s = c.sample
+        q = self._q_s()
+        self.phase.q_sum += q
+        self.phase.q_n += 1
+        if self._signal:
+            raise StopRun(f"interrupted by {self._signal}")
+        if not np.all(np.isfinite(c.flow.state.U)):
+            raise StopRun("the flow holds non-finite values (NaN): the fluid solver diverged")
+        if s is not None and len(s.u):
+            speed = float(np.max(np.abs(np.concatenate([s.u, s.v, s.w]))))
+            if not math.isfinite(speed) or speed > RUNAWAY_SPEED:
+                raise StopRun(f"a grain moves at {speed:.3g} m/s (limit {RUNAWAY_SPEED}): the DEM blew up; "
+                              "reduce dem.timestep or soften particles.youngs_modulus")
+        if self.measuring:
+            self.stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1))
+            if c.intervals % CONTACT_EVERY == 0:
+                self.stats.record_contacts(c.dem.grain_contacts())
+        else:
+            n = c.dem.mobile_count()
+            change = self.controller.observe(q, n, c.interval, c.time)
+            if change > 0:
+                c.add_grains(change)
+            elif change < 0:
+                c.remove_grains(-change)
+
+    def _record_profiles(self, sim: Simulation) -> None:
+        c = self.coupler
+        q = self.phase.q_sum / max(self.phase.q_n, 1)
+        self.phase.q_sum, self.phase.q_n = 0.0, 0
+        n_mobile = c.dem.mobile_count()
+        if self.rank != 0:
+            return
+        st = c.flow.state
+        U_c = 0.5 * (st.U + np.roll(st.U, -1, axis=1))
+        fields = c.fluid_fields()
+        reynolds = fields["nu_t"] * fields["dUdy"]
+        u_star = c.flow.wall_shear_velocity(U_c[0]) if c.grid.y_bottom == 0.0 else np.full(c.grid.nx, np.nan)
+        row = {"time": c.time, "phase": 1.0 if self.measuring else 0.0, "U": U_c.mean(axis=1),
+               "V": (0.5 * (st.V[:-1] + st.V[1:])).mean(axis=1), "k": st.k.mean(axis=1),
+               "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
+               "reynolds_stress": reynolds.mean(axis=1), "C": c.sources.C.mean(axis=1),
+               "F_x": c.sources.F_x.mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
+               "U_mean": depth_mean(c.grid, U_c), "u_star_bed": float(np.mean(u_star)), "q_s": q,
+               "n_mobile": n_mobile}
+        self.phase.records.append({k: row[k] for k in ("time", "phase", "U_mean", "u_star_bed", "q_s", "n_mobile")})
+        self.file.append("profiles", row)
+
+    def _snapshot(self, sim: Simulation) -> None:
+        c = self.coupler
+        s = c.sample
+        arrays = {k: getattr(s, k) for k in ("ids", "x", "y", "z", "u", "v", "w")}
+        if self.comm is not None:
+            arrays = self._gather(arrays)
+        if self.rank != 0:
+            return
+        st = c.flow.state
+        self.file.append("snapshots/fluid", {"time": c.time, "U": st.U, "V": 0.5 * (st.V[:-1] + st.V[1:]),
+                                             "k": st.k, "eps": st.eps})
+        self.file.write_particles(self.snapshot_index, c.time, arrays)
+        self.snapshot_index += 1
+
+    def _gather(self, arrays: dict) -> dict:
+        out = {}
+        for k, v in arrays.items():
+            parts = self.comm.gather(v, root=0)
+            out[k] = np.concatenate(parts) if self.rank == 0 else None
+        return out
+
+    def _make_progress(self, total: float):
+        if not self.progress:
+            return None
+        from tqdm import tqdm
+        return tqdm(total=round(total, 6), unit="s sim", desc=self.case.name, dynamic_ncols=True,
+                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s simulated "
+                               "[{elapsed} wall, ETA {remaining}] {postfix}")
+
+    # -- the run -----------------------------------------------------------------------
+    def execute(self) -> dict:
+        """Run both phases; returns the summary (on every rank)."""
+        t_wall = wallclock.monotonic()
+        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
+
+        def on_signal(signum, frame):
+            self._signal = signal.Signals(signum).name
+
+        signal.signal(signal.SIGTERM, on_signal)
+        self._open()
+        case = self.case
+        bar = self._make_progress(case.supply.max_spinup + case.run.sim_time)
+        reason = "interrupted"
+        try:
+            controlled = not self.controller.frozen
+            spin = Simulation(self.coupler, stop_time=case.supply.max_spinup)
+            self._attach(spin, bar)
+
+            def spun_up(sim):
+                if controlled and self.controller.frozen:
+                    raise StopRun("spun up")
+            spin.add_callback(spun_up, IterationInterval(1))
+            reason = spin.run()
+            if reason not in ("stop_time", "spun up"):
+                return self._finish(reason, t_wall, bar)
+            self.controller.frozen = True
+            self.measuring = True
+            self.measure_start = self.coupler.time
+            if bar is not None:
+                bar.total = round(self.measure_start + case.run.sim_time, 6)
+                bar.refresh()
+            measured = Simulation(self.coupler, stop_time=self.measure_start + case.run.sim_time)
+            self._attach(measured, bar)
+            reason = measured.run()
+        except KeyboardInterrupt:
+            reason = "interrupted by SIGINT"
+            raise
+        finally:
+            summary = self._finish(reason, t_wall, bar)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return summary
+
+    def _attach(self, sim: Simulation, bar) -> None:
+        out = self.case.output
+        sim.add_callback(self._every_interval, IterationInterval(1), "every_interval")
+        sim.add_callback(self._record_profiles, TimeInterval(out.profile_every), "profiles")
+        sim.add_callback(self._snapshot, TimeInterval(out.snapshot_every), "snapshots")
+        if bar is not None:
+            def show(s):
+                bar.n = round(self.coupler.time, 6)
+                bar.set_postfix_str(f"{self.coupler.dem.mobile_count()} grains"
+                                    f"{'' if self.measuring else ', spin-up'}", refresh=False)
+                bar.refresh()
+            sim.add_callback(show, WallTimeInterval(0.5), "progress")
+
+    def _finish(self, reason: str, t_wall: float, bar) -> dict:
+        if getattr(self, "_finished", None) is not None:
+            return self._finished
+        stats = self.stats.reduced(self.comm) if hasattr(self, "stats") else {}
+        summary = self._summary(stats, reason, wallclock.monotonic() - t_wall) if hasattr(self, "coupler") else {
+            "stop_reason": reason}
+        if self.rank == 0:
+            if bar is not None:
+                bar.n = round(self.coupler.time, 6) if hasattr(self, "coupler") else 0
+                bar.close()
+            if getattr(self, "file", None) is not None:
+                try:
+                    self.file.write_statistics(stats, self.controller.history)
+                finally:
+                    self.file.close()
+            write_json_atomic(self.out / "summary.json", summary)
+        if hasattr(self, "lmp"):
+            self.lmp.close()
+        self._finished = summary
+        return summary
+
+    def _summary(self, stats: dict, reason: str, wall: float) -> dict:
+        case, c = self.case, self.coupler
+        records = [r for r in self.phase.records if r["phase"] == 1.0] or self.phase.records
+        U_means = np.array([r["U_mean"] for r in records]) if records else np.array([self.clear_U_mean])
+        u_bed = np.array([r["u_star_bed"] for r in records]) if records else np.array([np.nan])
+        q_series = np.array([r["q_s"] for r in records]) if records else np.array([])
+        g, d = case.flow.gravity, case.particles.diameter
+        s_rel = case.particles.density / case.flow.density - 1.0
+        return {
+            "case": case.name,
+            "model": case.particles.model,
+            "bed": case.bed.kind,
+            "flow": case.coupling.flow,
+            "sim_time": round(c.time - self.measure_start, 9) if self.measuring else 0.0,
+            "spinup_time": round(self.measure_start, 9),
+            "spinup_converged": bool(self.controller.converged),
+            "n_mobile": int(c.dem.mobile_count()),
+            "U_mean": float(np.mean(U_means)),
+            "U_mean_clear_water": float(self.clear_U_mean),
+            "u_star": float(case.shear_velocity),
+            "u_star_bed": float(np.nanmean(u_bed)) if np.any(np.isfinite(u_bed)) else None,
+            "shields": float(case.shields),
+            "q_s": float(stats.get("q_s", 0.0)),
+            "q_s_std": float(stats.get("q_s_std", 0.0)),
+            "q_s_target": float(case.supply.q_s) if case.bed.kind == "fixed" else None,
+            "Phi": float(stats.get("q_s", 0.0) / math.sqrt(s_rel * g * d ** 3)),
+            "H_mean": _finite(stats.get("H_mean")),
+            "H_max": _finite(stats.get("H_max")),
+            "n_hops": int(stats.get("n_hops", 0)),
+            "grain_contacts": float(stats.get("grain_contacts", 0.0)),
+            "steady_state": steadiness(q_series, U_means),
+            "momentum_exchange_error": float(c.exchange.relative_error),
+            "wall_time": round(wall, 3),
+            "stop_reason": reason,
+            "seed": case.run.seed,
+            "ranks": 1 if self.comm is None else self.comm.Get_size(),
+        }
+
+
+def _finite(value):
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def steadiness(q_series: np.ndarray, U_series: np.ndarray) -> dict:
+    """Judge statistical steadiness of the measured phase.
+
+    The records are split into halves; the difference of the half means is compared with
+    its standard error estimated from batch means (4 batches per half, so that the
+    correlation of successive records is absorbed). Steady when both q_s and U_mean drift
+    by less than 3 standard errors (or by less than 2 % of the mean).
+    """
+    out = {}
+    for name, series in (("q_s", q_series), ("U_mean", U_series)):
+        series = np.asarray(series, dtype=float)
+        if series.size < 8:
+            out[name] = {"drift": None, "sigma": None}
+            continue
+        half = series.size // 2
+        a, b = series[:half], series[half:2 * half]
+        batches_a = np.array([x.mean() for x in np.array_split(a, 4)])
+        batches_b = np.array([x.mean() for x in np.array_split(b, 4)])
+        se = math.sqrt(batches_a.var(ddof=1) / 4 + batches_b.var(ddof=1) / 4)
+        drift = float(b.mean() - a.mean())
+        out[name] = {"drift": drift, "sigma": se, "relative_drift": drift / series.mean() if series.mean() else None}
+    judged = [v for v in out.values() if v["drift"] is not None]
+    out["steady"] = bool(judged) and all(abs(v["drift"]) <= max(3 * v["sigma"], 0.02 * abs(v["drift"] / v["relative_drift"])
+                                                               if v["relative_drift"] else 3 * v["sigma"])
+                                         for v in judged)
+    return out

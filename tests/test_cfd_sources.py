@@ -1,0 +1,99 @@
+"""Particle source terms: retarding force, turbulence sink, buoyancy, positivity."""
+
+import numpy as np
+import pytest
+
+from cfd import diagnostics
+from cfd.config import FlowConfig
+from cfd.grid import Grid
+from cfd.kepsilon import buoyant_production, eddy_viscosity
+from cfd.solver import FlowModel
+from cfd.state import Sources
+
+DEPTH = 0.0385
+
+
+@pytest.fixture(scope="module")
+def setup():
+    grid = Grid(length_x=0.385, nx=1, depth=DEPTH, ny=32)
+    config = FlowConfig(slope=0.03, depth=DEPTH)
+    clear = FlowModel(grid, config).solve_steady(tol=1e-9)
+    return grid, config, clear
+
+
+def sources(grid, **fields):
+    z = np.zeros((grid.ny, grid.nx))
+    return Sources(F_x=fields.get("F_x", z), F_y=fields.get("F_y", z),
+                   S_k=fields.get("S_k", z), C=fields.get("C", z))
+
+
+def test_retarding_source_reduces_bed_shear(setup):
+    grid, config, clear = setup
+    lower = (grid.y_centres < 0.2 * DEPTH)[:, None]
+    F = 150.0  # N/m3, about 13 % of the driving rho g i_b = 294 N/m3
+    C = np.where(lower, 0.1, 0.0)
+    src = sources(grid, F_x=np.where(lower, -F, 0.0), C=C)
+    model = FlowModel(grid, config, state=clear)
+    state = model.solve_steady(src, tol=1e-9)
+    u_star = diagnostics.bed_shear_velocity(grid, state.U, config)[0]
+    # Steady balance: u*^2 = g h i_b + sum F_x/(rho (1 - C)) dy (0.5 % asked).
+    integrated = np.sum((-F * lower[:, 0] / (config.density * (1 - C[:, 0]))) * grid.dy)
+    expected = config.gravity * DEPTH * config.slope + integrated
+    assert u_star**2 == pytest.approx(expected, rel=0.005)
+    # and it is really lower than in clear water by the integrated source
+    assert u_star**2 < 0.9 * config.shear_velocity**2
+
+
+def test_negative_turbulence_source_lowers_k_and_nu_t(setup):
+    grid, config, clear = setup
+    band = ((grid.y_centres > 0.1 * DEPTH) & (grid.y_centres < 0.3 * DEPTH))[:, None]
+    model = FlowModel(grid, config, state=clear)
+    state = model.solve_steady(sources(grid, S_k=np.where(band, -0.1, 0.0)), tol=1e-8)
+    j = np.flatnonzero(band[:, 0])
+    nu0 = eddy_viscosity(clear.k, clear.eps, config.constants)
+    nu1 = eddy_viscosity(state.k, state.eps, config.constants)
+    # sink ~ 25 % of the local eps: k falls by 5-10 % in the band
+    assert np.all(state.k[j, 0] < 0.97 * clear.k[j, 0])
+    assert np.mean(state.k[j, 0] / clear.k[j, 0]) < 0.95
+    assert np.all(nu1[j, 0] < nu0[j, 0])
+
+
+def test_stable_concentration_gradient_gives_negative_buoyant_production(setup):
+    grid, config, clear = setup
+    C = (0.3 * np.exp(-grid.y_centres / 0.005))[:, None]
+    nu_t = eddy_viscosity(clear.k, clear.eps, config.constants)
+    G = buoyant_production(grid, C, nu_t, config)
+    assert np.all(G < 0.0)
+    # sign flips with the gradient; magnitude scales with (sigma - rho)/rho
+    assert np.all(buoyant_production(grid, C[::-1], nu_t, config) > 0.0)
+    # and it damps k in the flow
+    model = FlowModel(grid, config, state=clear)
+    state = model.solve_steady(sources(grid, C=C), tol=1e-8)
+    assert np.mean(state.k[1:10, 0]) < np.mean(clear.k[1:10, 0])
+
+
+def test_positivity_under_strong_sink(setup):
+    grid, config, clear = setup
+    # A sink 100x the local production wherever it acts, and large steps.
+    model = FlowModel(grid, config, state=clear)
+    src = sources(grid, S_k=np.full((grid.ny, 1), -50.0))
+    for dt in (1e-3, 1e-2, 0.1, 1.0):
+        state = model.advance(dt, src)
+        assert np.all(state.k > 0.0) and np.all(state.eps > 0.0)
+        assert np.all(np.isfinite(state.U))
+
+
+def test_no_slip_bottom_below_deposit_balances_momentum():
+    # Erodible-bed layout: the domain reaches 10 mm into the deposit, smooth
+    # no-slip wall at its bottom, a retarding particle force in the deposit.
+    grid = Grid(length_x=0.2, nx=1, depth=DEPTH, ny=40, y_bottom=-0.01)
+    config = FlowConfig(slope=0.03, depth=DEPTH, bed="no_slip")
+    deposit = (grid.y_centres < 0.0)[:, None]
+    C = np.where(deposit, 0.55, 0.0)
+    F = np.where(deposit, -2.0 * config.density * config.gravity * config.slope, 0.0)
+    state = FlowModel(grid, config).solve_steady(sources(grid, F_x=F, C=C), tol=1e-9)
+    u_star = diagnostics.bed_shear_velocity(grid, state.U, config)[0]
+    f = F[:, 0] / (config.density * (1.0 - C[:, 0]))
+    expected = config.gravity * config.slope * (DEPTH - grid.y_bottom) + np.sum(f * grid.dy)
+    assert u_star * abs(u_star) == pytest.approx(expected, rel=0.005)
+    assert np.all(state.k > 0.0)
