@@ -13,8 +13,8 @@
   1/kappa (kappa = 0.41); a layer of slope 1/0.3 gives D = 0.41/0.3 = 1.37.
   Plotted against y/d, with the lines D = 1 (kappa = 0.41) and D = 1.37
   (kappa = 0.3), it shows where the saltation layer changes the profile.
-  For the steady clear-water model (case S1) D rises from 1.05 at the first
-  face to about 1.23 around y = 0.3 h (the outer-flow nu_t of the standard
+  For the steady clear-water model (case S1) D rises from 1.06 at the first
+  face to about 1.22 around y = 0.4 h (the outer-flow nu_t of the standard
   k-epsilon model is below kappa u* y (1 - y/h)) and falls below 1 near the
   lid, where -<uv> -> 0.
 """
@@ -29,7 +29,7 @@ from cfd import boundary
 from cfd.config import FlowConfig
 from cfd.grid import Grid
 from cfd.kepsilon import eddy_viscosity
-from cfd.operators import centre_spacing, to_interior_y_faces
+from cfd.operators import centre_spacing, log_mean_interior_y_faces
 from cfd.state import FlowState
 
 logger = logging.getLogger(__name__)
@@ -50,12 +50,22 @@ def velocity_gradient(grid: Grid, U: np.ndarray) -> np.ndarray:
     return (U[1:] - U[:-1]) / centre_spacing(grid)
 
 
-def reynolds_stress(grid: Grid, U: np.ndarray, nu_t: np.ndarray) -> np.ndarray:
+def face_diffusivity(nu_t: np.ndarray, viscosity: float) -> np.ndarray:
+    """Momentum diffusivity nu + nu_t on the interior y-faces as the solver uses it [m2/s].
+
+    The logarithmic mean of the two cells (:func:`cfd.operators.log_mean`), shape (ny - 1, nx).
+    """
+    return log_mean_interior_y_faces(viscosity + nu_t)
+
+
+def reynolds_stress(grid: Grid, U: np.ndarray, nu_t: np.ndarray, viscosity: float) -> np.ndarray:
     """Reynolds shear stress -<uv> = nu_t dU/dy on the interior y-faces [m2/s2], shape (ny - 1, nx).
 
-    ``nu_t`` is the cell eddy viscosity; it is averaged onto the faces as in the solver.
+    ``nu_t`` is the cell eddy viscosity; on the faces it is the solver's
+    face diffusivity less the viscosity, so that -<uv> + nu dU/dy is exactly
+    the discrete total stress.
     """
-    return to_interior_y_faces(nu_t) * velocity_gradient(grid, U)
+    return (face_diffusivity(nu_t, viscosity) - viscosity) * velocity_gradient(grid, U)
 
 
 def viscous_stress(grid: Grid, U: np.ndarray, viscosity: float) -> np.ndarray:
@@ -105,7 +115,7 @@ def profiles(grid: Grid, config: FlowConfig, state: FlowState) -> dict[str, np.n
     nu_t = eddy_viscosity(state.k, state.eps, config.constants)
     u_star = bed_shear_velocity(grid, state.U, config)
     stress_faces = np.empty((grid.ny + 1, grid.nx))
-    stress_faces[1:-1] = reynolds_stress(grid, state.U, nu_t)
+    stress_faces[1:-1] = reynolds_stress(grid, state.U, nu_t, config.viscosity)
     stress_faces[0] = u_star * np.abs(u_star)
     stress_faces[-1] = 0.0
     yf, yc = grid.y_faces, grid.y_centres

@@ -8,7 +8,7 @@ coupler uses; ``advance`` only moves the clock.
 Fields (y above the bed level, h the depth, u* = sqrt(g h i_b)):
 
 - U = (u*/kappa) ln(30 y/k_s) for y > k_s/30, 0 below (inside the bed);
-- k = 4.78 u*^2 exp(-2 y/h) (Nezu & Nakagawa 1993);
+- k = 4.78 u*^2 exp(-2 y/h) (Nezu & Nakagawa 1993), vanishing inside the bed;
 - nu_t = kappa u* y (1 - y/h), so that -<uv> = nu_t dU/dy = u*^2 (1 - y/h);
 - eps = C_mu k^2 / nu_t, consistent with the k-epsilon closure.
 """
@@ -24,6 +24,7 @@ from cfd.grid import Grid
 from cfd.state import FlowState, Sources
 
 NU_T_FLOOR = 1e-9  # [m2/s], keeps eps finite at the lid and inside the bed
+K_FLOOR = 1e-12  # [m2/s2], k inside the bed
 
 
 def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowState:
@@ -34,22 +35,41 @@ def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowStat
     y = np.broadcast_to(grid.y_centres[:, None], (grid.ny, grid.nx))
     y0 = config.roughness / 30.0
     U = np.where(y > y0, u_star / kappa * np.log(np.maximum(y, y0) / y0), 0.0)
-    k = 4.78 * u_star ** 2 * np.exp(-2.0 * np.maximum(y, 0.0) / h)
-    nu_t = np.maximum(kappa * u_star * np.maximum(y, 0.0) * (1.0 - y / h), NU_T_FLOOR)
+    # inside the bed (y <= k_s/30, an erodible deposit) the water is at rest: no turbulence
+    k = np.where(y > y0, 4.78 * u_star ** 2 * np.exp(-2.0 * np.maximum(y, 0.0) / h), K_FLOOR)
+    nu_t = np.where(y > y0, np.maximum(kappa * u_star * y * (1.0 - y / h), NU_T_FLOOR), NU_T_FLOOR)
     eps = config.constants.C_mu * k ** 2 / nu_t
     return FlowState(U=U, V=np.zeros((grid.ny + 1, grid.nx)), k=k, eps=eps,
                      P=np.zeros((grid.ny, grid.nx)), time=time)
 
 
-class LogLawFlow:
-    """A steady imposed log-law flow with the interface of ``FlowModel`` used by the coupler."""
+def still_water_state(grid: Grid, time: float = 0.0) -> FlowState:
+    """Water at rest: U = V = 0 and a vanishing turbulence (k = 1e-12 m2/s2, nu_t = 1e-12 m2/s)."""
+    shape = (grid.ny, grid.nx)
+    k = np.full(shape, 1e-12)
+    eps = 0.09 * k ** 2 / 1e-12
+    return FlowState(U=np.zeros(shape), V=np.zeros((grid.ny + 1, grid.nx)), k=k, eps=eps,
+                     P=np.zeros(shape), time=time)
 
-    def __init__(self, grid: Grid, config: FlowConfig) -> None:
+
+class LogLawFlow:
+    """A steady imposed flow with the interface of ``FlowModel`` used by the coupler.
+
+    Parameters
+    ----------
+    grid, config
+        As for ``FlowModel``.
+    still : bool
+        Impose water at rest instead of the log law (settling tests).
+    """
+
+    def __init__(self, grid: Grid, config: FlowConfig, still: bool = False) -> None:
         if not math.isclose(grid.depth, config.depth, rel_tol=1e-12):
             raise ValueError(f"grid.depth = {grid.depth!r} must equal config.depth = {config.depth!r}")
         self.grid = grid
         self.config = config
-        self._state = log_law_state(grid, config)
+        self.still = still
+        self._state = still_water_state(grid) if still else log_law_state(grid, config)
 
     @property
     def state(self) -> FlowState:
@@ -60,7 +80,8 @@ class LogLawFlow:
         return c.C_mu * s.k ** 2 / s.eps
 
     def wall_shear_velocity(self, U1: np.ndarray) -> np.ndarray:
-        return np.full_like(np.asarray(U1, dtype=float), self.config.shear_velocity)
+        u_star = 0.0 if self.still else self.config.shear_velocity
+        return np.full_like(np.asarray(U1, dtype=float), u_star)
 
     def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
         """Move the clock by ``dt``; the imposed flow does not feel the sources."""

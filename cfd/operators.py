@@ -88,3 +88,58 @@ def upwind_advection_v(grid: Grid, U: np.ndarray, V: np.ndarray) -> np.ndarray:
     flux_y = np.where(v_centre > 0.0, v_centre * V[:-1], v_centre * V[1:])
     dyc = centre_spacing(grid)
     return (shift_x(flux_x, 1) - flux_x) / grid.dx + (flux_y[1:] - flux_y[:-1]) / dyc
+
+
+def log_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Logarithmic mean (b - a)/ln(b/a) of positive arrays (the arithmetic mean where a ~ b).
+
+    It is the exact face diffusivity between two cell centres when the
+    diffusivity varies linearly between them: the flux D_f (phi_b - phi_a)/dy
+    then equals the steady flux through the gap. Next to a wall, where
+    nu_t = kappa u* y, it makes the discrete velocity jump between the first
+    cells the log-law jump (u*/kappa) ln(y_b/y_a) instead of the
+    (u*/kappa) dy/y_face of the arithmetic mean (10 % short at the first face
+    of a uniform grid).
+    """
+    ratio = b / a
+    close = np.abs(ratio - 1.0) < 1e-6
+    safe = np.where(close, 2.0, ratio)
+    return np.where(close, 0.5 * (a + b), (b - a) / np.log(safe))
+
+
+def log_mean_interior_y_faces(cells: np.ndarray) -> np.ndarray:
+    """Logarithmic mean of the two cells either side of each interior y-face, shape (ny - 1, nx)."""
+    return log_mean(cells[:-1], cells[1:])
+
+
+def power_law_gradient_weight(heights: np.ndarray, face_heights: np.ndarray, phi: np.ndarray,
+                              bounds: tuple[float, float] = (0.2, 5.0)) -> np.ndarray:
+    """Ratio of the power-law to the linear gradient of a positive cell field at the interior y-faces.
+
+    Between two centres at heights y_a, y_b above the wall, phi is
+    reconstructed as c y^n through phi_a and phi_b; its gradient at the face
+    height y_f is n phi(y_f)/y_f. Multiplying the linear gradient
+    (phi_b - phi_a)/(y_b - y_a) by the returned weight gives that gradient,
+    which is exact for eps = u*^3/(kappa y) of the log layer (the linear one
+    overestimates the eps flux out of the wall cell by a third on a uniform
+    grid). The weight tends to 1 where phi varies slowly and is clipped to
+    ``bounds`` against extreme local ratios.
+
+    Parameters
+    ----------
+    heights : numpy.ndarray
+        Cell-centre heights above the wall [m], shape (ny, 1), > 0.
+    face_heights : numpy.ndarray
+        Interior face heights above the wall [m], shape (ny - 1, 1).
+    phi : numpy.ndarray
+        Positive cell field, shape (ny, nx).
+    """
+    a, b = phi[:-1], phi[1:]
+    ya, yb = heights[:-1], heights[1:]
+    log_y = np.log(yb / ya)
+    n = np.log(b / a) / log_y
+    flat = np.abs(n) < 1e-8
+    linear = np.where(flat, 1.0, (b - a) / (yb - ya))
+    power = n * a * (face_heights / ya) ** n / face_heights
+    weight = np.where(flat, (yb - ya) / (face_heights * log_y), power / linear)
+    return np.clip(weight, *bounds)

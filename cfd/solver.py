@@ -14,7 +14,9 @@ One step of length dt (finite volumes on the staggered grid of
 :mod:`cfd.state`):
 
 1. U* and V*: diffusion along y implicit (one tridiagonal system per column,
-   the wall stress linearised as c U_1 with c from the old velocity);
+   the wall stress linearised as c U_1 with c from the old velocity; the
+   diffusivity of U at the y-faces is the logarithmic mean of the cells',
+   exact for nu_t linear in y, see :func:`cfd.operators.log_mean`);
    advection (first-order upwind), diffusion along x, the cross-derivative
    stresses, the old pressure gradient and the sources explicit.
 2. Incremental projection (Chorin 1968; van Kan 1986): solve
@@ -23,7 +25,9 @@ One step of length dt (finite volumes on the staggered grid of
    to round-off; at a steady state phi = 0, so the steady solution is that of
    the discrete steady equations whatever dt.
 3. k and eps with the new velocity and the old nu_t: diffusion along y
-   implicit, the sources split positively (implicit sinks), k_1 and eps_1 of
+   implicit (the eps gradient at the y-faces from a power-law reconstruction,
+   exact for eps ~ 1/y, see :func:`cfd.operators.power_law_gradient_weight`),
+   the sources split positively (implicit sinks), k_1 and eps_1 of
    the wall function imposed in the first cell, eps_surf (damped lid) at the
    lid face; floors keep k and eps positive and the turbulence length scale
    C_mu^(3/4) k^(3/2)/eps below kappa times the depth of the domain.
@@ -48,7 +52,8 @@ from cfd.config import FlowConfig
 from cfd.grid import Grid
 from cfd.kepsilon import buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
 from cfd.linalg import PoissonSolver, solve_tridiagonal
-from cfd.operators import (centre_spacing, divergence, shift_x, to_interior_y_faces, to_x_faces,
+from cfd.operators import (centre_spacing, divergence, log_mean_interior_y_faces,
+                           power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
                            upwind_advection_cells, upwind_advection_u, upwind_advection_v)
 from cfd.state import FlowState, Sources
 
@@ -106,6 +111,8 @@ class FlowModel:
         self._y1 = float(y1)
         self._dy = grid.dy[:, None]
         self._dyc = centre_spacing(grid)
+        self._heights = (grid.y_centres - grid.y_bottom)[:, None]
+        self._face_heights = (grid.y_faces[1:-1] - grid.y_bottom)[:, None]
         self._two_d = grid.nx > 1
         self._poisson = PoissonSolver(grid) if self._two_d else None
         h_domain = grid.depth - grid.y_bottom
@@ -189,7 +196,7 @@ class FlowModel:
         f_x = sources.F_x / (rho * fluid_fraction)
 
         # 1. momentum predictor
-        gamma_corner = to_interior_y_faces(to_x_faces(gamma))  # (ny - 1, nx)
+        gamma_corner = log_mean_interior_y_faces(to_x_faces(gamma))  # (ny - 1, nx)
         u_star_old = self.wall_shear_velocity(s.U[0])
         c_wall = boundary.wall_drag_coefficient(s.U[0], u_star_old)
         explicit_u = cfg.gravity * cfg.slope + to_x_faces(f_x)
@@ -244,7 +251,7 @@ class FlowModel:
             eps_top = None
         eps_wall = np.maximum(eps_wall, c.C_mu**0.75 * k_wall**1.5 / self._length_max)
         eps_new = self._scalar_step(s.eps, nu_t, c.sigma_eps, e_exp, e_imp, dt, U_new, V_new,
-                                    bottom_value=eps_wall, top_value=eps_top)
+                                    bottom_value=eps_wall, top_value=eps_top, power_law=True)
         k_new = np.maximum(k_new, K_FLOOR)
         eps_new = np.maximum(eps_new, np.maximum(EPS_FLOOR, c.C_mu**0.75 * k_new**1.5 / self._length_max))
 
@@ -264,9 +271,11 @@ class FlowModel:
 
     def _scalar_step(self, phi: np.ndarray, nu_t: np.ndarray, sigma: float, explicit: np.ndarray,
                      implicit: np.ndarray, dt: float, U: np.ndarray, V: np.ndarray,
-                     bottom_value: np.ndarray, top_value: np.ndarray | None) -> np.ndarray:
+                     bottom_value: np.ndarray, top_value: np.ndarray | None,
+                     power_law: bool = False) -> np.ndarray:
         """One step of a k or eps equation; Dirichlet ``bottom_value`` in the first cell,
-        ``top_value`` at the lid face (None: zero flux)."""
+        ``top_value`` at the lid face (None: zero flux); ``power_law`` takes the y-gradients
+        at the faces from a power-law reconstruction (used for eps)."""
         nu = self.config.viscosity
         dy, dyc, dx = self._dy, self._dyc, self.grid.dx
         rhs = phi + dt * explicit
@@ -276,6 +285,8 @@ class FlowModel:
             rhs = rhs + dt * ((shift_x(flux_x, 1) - flux_x) / dx
                               - upwind_advection_cells(self.grid, U, V, phi))
         alpha = dt * (nu + to_interior_y_faces(nu_t) / sigma) / dyc
+        if power_law:
+            alpha = alpha * power_law_gradient_weight(self._heights, self._face_heights, phi)
         lower, diag, upper = self._diffusion_rows(alpha, dy)
         diag += dt * implicit
         if top_value is not None:

@@ -105,8 +105,9 @@ class CouplingConfig:
     two_way : bool
         Let the particles act on the fluid.
     flow : str
-        ``kepsilon`` (the k-epsilon solution) or ``log_law`` (an imposed rough-wall
-        log-law flow: one-way coupling, as the appendix of the reference study).
+        ``kepsilon`` (the k-epsilon solution), ``log_law`` (an imposed rough-wall
+        log-law flow: one-way coupling, as the appendix of the reference study) or
+        ``still`` (water at rest, one-way: settling checks).
     x_average_sources : bool
         Average the particle sources along x before they reach the fluid.
     """
@@ -143,6 +144,9 @@ class SupplyConfig:
         Longest spin-up [s]; the grain count is frozen then in any case.
     initial_grains : int
         Mobile grains at the start (0: estimated from q_s).
+    control : bool
+        Let the controller change the grain count during spin-up (False: keep
+        ``initial_grains`` throughout).
     """
 
     q_s: float = 5.21e-4
@@ -151,6 +155,7 @@ class SupplyConfig:
     min_spinup: float = 1.0
     max_spinup: float = 5.0
     initial_grains: int = 0
+    control: bool = True
 
     def __post_init__(self) -> None:
         check_types(self, "supply")

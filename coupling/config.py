@@ -15,7 +15,7 @@ from typing import Any
 MODELS = ("saltation", "collision")
 DRAG_LAWS = ("reference", "di_felice")
 BED_KINDS = ("fixed", "erodible")
-FLOW_MODES = ("kepsilon", "log_law")
+FLOW_MODES = ("kepsilon", "log_law", "still")
 
 
 class ConfigError(ValueError):

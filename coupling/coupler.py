@@ -125,8 +125,8 @@ class Coupler:
         self.grid = case.fluid_grid(y_bottom=bottom)
         bed_condition = "rough_wall" if bottom == 0.0 else "no_slip"
         self.flow_config = case.flow_config(bed=bed_condition)
-        if case.coupling.flow == "log_law":
-            self.flow = LogLawFlow(self.grid, self.flow_config)
+        if case.coupling.flow in ("log_law", "still"):
+            self.flow = LogLawFlow(self.grid, self.flow_config, still=case.coupling.flow == "still")
         else:
             self.flow = FlowModel(self.grid, self.flow_config)
             if bottom == 0.0:
@@ -257,11 +257,51 @@ class Coupler:
             fluid_impulse = -particle_impulse  # the fluid is held fixed: nothing is exchanged
         self.exchange = Exchange(particle_impulse, fluid_impulse)
         self.flow.advance(self.interval, self.sources)
+        self._accumulate_budget(rho)
         self.intervals += 1
         self.time = self.intervals * self.interval
         dem_time = self.lmp.timestep * dt - self._dem_time0
         if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
             raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
+
+    # -- momentum budget of the fluid column ---------------------------------------------
+    def reset_budget(self) -> None:
+        """Start a new averaging window of the x-momentum budget of the fluid column."""
+        self._budget = {"n": 0, "wall": 0.0, "particles": 0.0, "start": self._column_momentum(),
+                        "t0": self.time}
+
+    def _column_momentum(self) -> float:
+        """x- and depth-integrated U per unit bed area, averaged along x [m2/s]."""
+        return float(np.sum(self.flow.state.U.mean(axis=1) * self.grid.dy))
+
+    def _accumulate_budget(self, rho: float) -> None:
+        if not hasattr(self, "_budget"):
+            self.reset_budget()
+        b = self._budget
+        U1 = centred_velocity(self.flow.state.U)[0]
+        if self.grid.y_bottom == 0.0:
+            u_star = self.flow.wall_shear_velocity(U1)
+            b["wall"] += float(np.mean(u_star * np.abs(u_star)))
+        b["particles"] += float(np.sum((self.sources.F_x / (rho * (1.0 - self.sources.C))).mean(axis=1)
+                                       * self.grid.dy))
+        b["n"] += 1
+
+    def momentum_budget(self) -> dict:
+        """Time-mean terms of the depth-integrated x-momentum equation since ``reset_budget`` [m2/s2].
+
+        d/dt int U dy = g sin(theta) H - tau_w/rho + int F_x/(rho (1 - C)) dy, with H the height
+        of the fluid column; returns each term and the residual, relative to the body force.
+        """
+        b = self._budget
+        n = max(b["n"], 1)
+        body = self.flow_config.gravity * self.flow_config.slope * (self.grid.depth - self.grid.y_bottom)
+        wall = b["wall"] / n
+        particles = b["particles"] / n
+        elapsed = self.time - b["t0"]
+        tendency = (self._column_momentum() - b["start"]) / elapsed if elapsed > 0 else 0.0
+        return {"body": body, "wall": wall, "particles": particles, "tendency": tendency,
+                "steady_residual": (body - wall + particles) / body,
+                "residual": (body - wall + particles - tendency) / body, "intervals": b["n"]}
 
     def _average_sources(self, force, volume, work) -> np.ndarray:
         """Running averages of the sources; returns the force to deliver (cell totals, x and y)."""
@@ -281,8 +321,9 @@ class Coupler:
         return delivered
 
     # -- grain supply ----------------------------------------------------------------
-    def add_grains(self, n: int) -> int:
-        made = self.dem.add_grains(n)
+    def add_grains(self, n: int, y_range: tuple[float, float] | None = None) -> int:
+        """Create ``n`` mobile grains (``y_range`` in DEM coordinates; default just above the bed)."""
+        made = self.dem.add_grains(n, y_range=y_range)
         if made:
             self.needs_setup = True
         return made

@@ -10,7 +10,7 @@ Coordinates: the DEM keeps its own y, with the floor under the frozen layer at
 ``y_wall = crest_offset * d - d`` (where the crest would be for grains all resting on
 the floor). Once the bed is built its crest is measured, and the fluid bed level
 y = 0 (DESIGN 2, 4.3) is placed ``crest_offset`` diameters below the measured crest
--- or, on an erodible bed, at the measured surface of the deposit. ``y_origin`` is
+-- of the frozen layer, or on an erodible bed of the deposit. ``y_origin`` is
 that level in DEM coordinates: y_fluid = y_dem - y_origin. The rigid lid is placed
 at y_origin + depth.
 
@@ -37,6 +37,8 @@ MOBILE_TYPE = 2
 HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
 # volume fraction assumed for a freshly poured deposit when sizing it
 POURED_FRACTION = 0.58
+# response time [s] of the viscous damping that stands for the water while a deposit settles
+DEPOSIT_RESPONSE_TIME = 0.05
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,8 @@ class BedFacts:
         Level of the top of the bed: crest level (fixed bed) or mean top of the
         highest grains of the deposit (erodible bed) [m].
     y_origin : float
-        DEM y of the fluid bed level y = 0 [m].
+        DEM y of the fluid bed level y = 0: ``crest_offset`` diameters below the
+        surface level [m].
     n_deposit : int
         Mobile grains deposited as erodible bed.
 
@@ -209,7 +212,8 @@ class GranularBed:
         self.lmp.commands(render(
             "bed_erodible", length_x=self.domain.length_x, width=self.domain.width,
             y_fill_bottom=bottom, y_fill_top=top, radius=self.radius,
-            mobile_density=self.inertial_density, n_insert=n, settle_steps=steps,
+            mobile_density=self.inertial_density, n_insert=n, settle_steps=3 * steps,
+            damping=self.inertial_density * self.particles.volume / DEPOSIT_RESPONSE_TIME,
             seed_template=prime_seed(self.seed, 4), seed_distribution=prime_seed(self.seed, 5),
             seed_insert=prime_seed(self.seed, 6)))
         return int(np.sum(self.lmp.atom_array("type") == MOBILE_TYPE))
@@ -223,15 +227,23 @@ class GranularBed:
         crest = self._sum(float(np.sum(y[bed] + self.radius))) / max(n_bed, 1)
         mobile = types == MOBILE_TYPE
         if n_deposit:
-            top = np.sort(y[mobile])[-max(1, int(0.1 * mobile.sum())):]
+            # crest of the deposit: mean top of its highest half-monolayer of grains
+            # (as many grains as half the frozen layer), gathered over the ranks
+            y_mobile = np.sort(self._gather_values(y[mobile]))
+            top = y_mobile[-max(1, int(0.5 * n_bed)):]
             surface = float(np.mean(top) + self.radius)
         else:
             surface = crest
         area = self.domain.length_x * self.domain.width
         packing = n_bed / area
         coverage = packing * math.pi / 4.0 * self.particles.diameter ** 2
-        y_origin = surface if n_deposit else crest - self.bed.crest_offset * self.particles.diameter
+        y_origin = surface - self.bed.crest_offset * self.particles.diameter
         return BedFacts(int(n_bed), crest, packing, coverage, surface, y_origin, int(n_deposit))
+
+    def _gather_values(self, values: np.ndarray) -> np.ndarray:
+        if self.lmp.comm is None:
+            return np.asarray(values)
+        return np.concatenate(self.lmp.comm.allgather(np.asarray(values)))
 
     def _sum(self, value: float) -> float:
         if self.lmp.comm is None:

@@ -175,6 +175,14 @@ class Liggghts:
                 str(self.screen_file) if rank == 0 else "/dev/null", "-echo", "log"]
         argv = (ctypes.c_char_p * len(args))(*[a.encode() for a in args])
         handle = ctypes.c_void_p()
+        # LIGGGHTS prints style-table warnings to the process's stdout when a second
+        # instance opens in one process: keep stdout clean for the CLI's JSON output.
+        with _stdout_to(self.log_file.with_name(self.log_file.name + ".stdout")):
+            self._open(args, argv, comm, handle)
+        self.handle = handle
+        self._journal = open(journal, "a", encoding="utf-8") if (journal and rank == 0) else None
+
+    def _open(self, args, argv, comm, handle) -> None:
         if comm is None:
             self.lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(handle))
         else:
@@ -185,8 +193,6 @@ class Liggghts:
             self.lib.lammps_open.restype = None
             comm_ptr = comm_t.from_address(MPI._addressof(comm))
             self.lib.lammps_open(len(args), argv, comm_ptr, ctypes.byref(handle))
-        self.handle = handle
-        self._journal = open(journal, "a", encoding="utf-8") if (journal and rank == 0) else None
 
     # -- lifetime ----------------------------------------------------------------
     def close(self) -> None:
@@ -358,6 +364,29 @@ class Liggghts:
             if err:
                 return err
         return None
+
+
+class _stdout_to:
+    """Redirect the process's file descriptor 1 to a file for the duration of a block."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self):
+        import sys
+        sys.stdout.flush()
+        self.saved = os.dup(1)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(fd, 1)
+        os.close(fd)
+
+    def __exit__(self, *exc):
+        import sys
+        sys.stdout.flush()
+        libc = ctypes.CDLL(None)
+        libc.fflush(None)
+        os.dup2(self.saved, 1)
+        os.close(self.saved)
 
 
 def last_error_in(path: str | os.PathLike) -> str | None:

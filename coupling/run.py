@@ -106,7 +106,7 @@ class Run:
         fixed = case.bed.kind == "fixed"
         self.controller = SupplyController(case.supply.q_s, case.supply.tolerance, case.supply.control_window,
                                            case.supply.max_spinup, case.supply.min_spinup)
-        if not fixed or case.supply.q_s == 0.0:
+        if not fixed or case.supply.q_s == 0.0 or not case.supply.control:
             self.controller.frozen = True
         self.file = None
         if self.rank == 0:
@@ -121,7 +121,7 @@ class Run:
                          "packing": bed.packing, "coverage": bed.coverage, "y_origin": c.dem.y_origin,
                          "fluid_bottom": bed.fluid_bottom, "n_deposit": bed.n_deposit})
         self.clear_U_mean = depth_mean(c.grid, 0.5 * (c.flow.state.U + np.roll(c.flow.state.U, -1, axis=1)))
-        if fixed and case.supply.q_s > 0.0:
+        if fixed and (case.supply.q_s > 0.0 or case.supply.initial_grains):
             n0 = case.supply.initial_grains or initial_grain_count(
                 case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
                 0.6 * self.clear_U_mean)

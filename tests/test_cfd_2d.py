@@ -124,3 +124,22 @@ def test_steady_2d_mean_momentum_balance():
     drive = config.gravity * DEPTH * config.slope + np.sum(F_faces.mean(axis=1) / config.density * grid.dy)
     assert wall == pytest.approx(drive, rel=0.005)
     assert np.max(np.abs(divergence(grid, state.U, state.V))) < 1e-10 * np.max(state.U) / grid.dx
+
+
+def test_near_wall_face_operators_are_exact_on_log_layer():
+    from cfd.operators import log_mean, power_law_gradient_weight
+
+    # log mean of a diffusivity linear in y gives the exact flux: with
+    # nu_t = kappa u* y and stress u*^2, the jump is (u*/kappa) ln(y_b/y_a).
+    ya, yb, kappa, us = 0.5e-3, 1.5e-3, 0.41, 0.1
+    D = log_mean(np.array([kappa * us * ya]), np.array([kappa * us * yb]))
+    jump = us**2 * (yb - ya) / D
+    assert jump[0] == pytest.approx(us / kappa * np.log(yb / ya), rel=1e-12)
+    # the power-law face gradient of eps = A/y is exact: -A/y_f^2
+    y = np.array([[0.5e-3], [1.5e-3], [2.5e-3]])
+    yf = np.array([[1.0e-3], [2.0e-3]])
+    eps = 2.0 / y
+    w = power_law_gradient_weight(y, yf, eps)
+    grad = w * np.diff(eps, axis=0) / np.diff(y, axis=0)
+    assert np.allclose(grad, -2.0 / yf**2, rtol=1e-12)
+    assert np.allclose(power_law_gradient_weight(y, yf, np.full_like(y, 3.0)), 1.0, atol=0.1)

@@ -4,14 +4,17 @@ Case S1 of DESIGN section 7 without sediment: i_b = 0.03, h = 0.0385 m,
 k_s = 0.005 m, u* = sqrt(g h i_b) = 0.1064 m/s. Default grid: ny = 32 uniform
 cells, first cell centre y_1 = 0.60 mm above the bed (> k_s/30 = 0.17 mm).
 
-Measured model figures (grid-converged, see test_grid_independence):
-U_m is 6.8 % (damped lid) / 6.0 % (symmetry) above the log-law mean; the U
-profile is within 3.5 % of the log law below 0.2 h; the wake, the largest
-excess of U over the log law above 0.2 h, is 8.1 % (damped) / 7.5 %
-(symmetry). The excess comes from the outer flow, where the standard
-k-epsilon model gives nu_t about 15 % below kappa u* y (1 - y/h); near the
-bed its local slope tends to the model's own kappa^2 = (C2 - C1) sigma_eps
-sqrt(C_mu), kappa = 0.433, as it must.
+Measured model figures (ny = 32):
+U_m is 5.4 % (damped lid) / 4.5 % (symmetry) above the log-law mean; the U
+profile is within 2.0 % of the log law below 0.2 h; the wake, the largest
+excess of U over the log law above 0.2 h, is 6.7 % (damped) / 6.0 %
+(symmetry). The excess is the standard k-epsilon model's, not the
+discretisation's: an independent continuous solution of the same 1DV
+equations (scipy solve_bvp, test_agrees_with_continuous_model) gives U_m
++4.9 % (damped) / +4.0 % (symmetry), and the finite-volume profile is within
+1.5 % of it. In the outer flow the model's nu_t is 15-18 % below
+kappa u* y (1 - y/h); near the bed its local slope tends to the model's own
+kappa, kappa^2 = (C2 - C1) sigma_eps sqrt(C_mu), kappa = 0.433, as it must.
 """
 
 import math
@@ -59,46 +62,92 @@ def test_bed_shear_velocity_is_sqrt_ghi(damped):
 
 @pytest.mark.parametrize("surface", ["damped", "symmetry"])
 def test_depth_mean_velocity_near_log_law(surface, damped, symmetric):
-    # Model accuracy: measured +6.8 % (damped) / +6.0 % (symmetry), see module
-    # docstring; 8 % bounds it and fails for a wrong wall function or closure
-    # (e.g. the paper's misprinted C2/C3 swap gives a very different profile).
+    # Measured +5.4 % (damped) / +4.5 % (symmetry); 6 % bounds both and fails
+    # for a wrong wall function or closure (the paper's misprinted C2/C3 swap,
+    # or linear face interpolation near the wall, gives +7 % and more).
     grid, config, state = damped if surface == "damped" else symmetric
     ratio = mean_ratio(grid, config, state)
-    assert 1.0 < ratio < 1.08
+    assert 1.0 < ratio < 1.06
 
 
-@pytest.mark.xfail(strict=True, reason="standard k-epsilon gives U_m 6.8 % above the log-law mean "
-                                       "(outer-flow nu_t ~15 % below parabolic); brief asks 5 %")
-def test_depth_mean_velocity_within_five_percent(damped):
-    grid, config, state = damped
-    assert abs(mean_ratio(grid, config, state) - 1.0) < 0.05
+def test_depth_mean_velocity_within_five_percent_with_symmetry_lid(symmetric):
+    # The brief's 5 %: met with the symmetry lid (+4.5 %).
+    assert abs(mean_ratio(*symmetric) - 1.0) < 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="damped lid: U_m is 5.4 % above the log-law mean; the "
+                                       "continuous k-epsilon model itself gives 4.9 %")
+def test_depth_mean_velocity_within_five_percent_with_damped_lid(damped):
+    assert abs(mean_ratio(*damped) - 1.0) < 0.05
 
 
 def test_log_law_below_fifth_of_depth(damped):
-    # Measured max deviation 3.5 % (at y = 0.17 h); 4 % bound. The first cell is
-    # on the log law by construction of the wall function (checked to 1e-6).
+    # 3 % asked; measured 2.0 %. The first cell is on the log law by
+    # construction of the wall function (checked to 1e-6).
     grid, config, state = damped
     y = grid.y_centres
     dev = state.U[:, 0] / diagnostics.log_law_velocity(y, config.shear_velocity, KS) - 1.0
     assert abs(dev[0]) < 1e-6
-    assert np.max(np.abs(dev[y < 0.2 * DEPTH])) < 0.04
+    assert np.max(np.abs(dev[y < 0.2 * DEPTH])) < 0.03
     wake = np.max(dev[y >= 0.2 * DEPTH])
     print(f"wake (max U/U_log - 1 above 0.2 h): {wake:.3f}")
-    assert 0.0 < wake < 0.10
+    assert 0.0 < wake < 0.08
 
 
-@pytest.mark.xfail(strict=True, reason="measured 3.5 % at y = 0.17 h, brief asks 3 %")
-def test_log_law_below_fifth_of_depth_within_three_percent(damped):
-    grid, config, state = damped
-    y = grid.y_centres
-    dev = state.U[:, 0] / diagnostics.log_law_velocity(y, config.shear_velocity, KS) - 1.0
-    assert np.max(np.abs(dev[y < 0.2 * DEPTH])) < 0.03
+def continuous_solution(y1, surface):
+    """The steady 1DV k-epsilon equations solved as an ODE boundary-value problem.
+
+    tau = u*^2 (1 - y/h) = (nu + nu_t) dU/dy closes the momentum equation; k and
+    eps obey their steady equations on [y_1, h] with the wall-function values
+    at y_1 and the lid conditions at h. Independent of the finite volumes.
+    """
+    from scipy.integrate import cumulative_trapezoid, solve_bvp
+
+    config = FlowConfig(slope=SLOPE, depth=DEPTH, roughness=KS, surface=surface)
+    c, nu, h = config.constants, config.viscosity, DEPTH
+    us = config.shear_velocity
+
+    def rhs(y, Y):
+        k, qk, e, qe = np.maximum(Y[0], 1e-12), Y[1], np.maximum(Y[2], 1e-12), Y[3]
+        nut = c.C_mu * k * k / e
+        P = nut * (us**2 * (1 - y / h) / (nu + nut)) ** 2
+        return np.vstack([qk / (nu + nut / c.sigma_k), e - P,
+                          qe / (nu + nut / c.sigma_eps), -(e / k) * (c.C1 * P - c.C2 * e)])
+
+    def bc(a, b):
+        top = b[3] if surface == "symmetry" else \
+            b[2] - c.C_mu**0.75 * max(b[0], 1e-12) ** 1.5 / (c.kappa * 0.07 * h)
+        return np.array([a[0] - us**2 / np.sqrt(c.C_mu), a[2] - us**3 / (c.kappa * y1), b[1], top])
+
+    y = np.linspace(y1, h, 400)
+    guess = np.vstack([us**2 / np.sqrt(c.C_mu) * (1 - y / h) + 0.3 * us**2, 0 * y,
+                       us**3 / (c.kappa * y) * (1 - y / h) + 0.5 * us**3 / h, 0 * y])
+    sol = solve_bvp(rhs, bc, y, guess, tol=1e-6, max_nodes=100000)
+    assert sol.status == 0
+    yy = np.linspace(y1, h, 8000)
+    k, _, e, _ = sol.sol(yy)
+    nut = c.C_mu * k * k / e
+    U = us / c.kappa * np.log(30 * y1 / KS) + cumulative_trapezoid(
+        us**2 * (1 - yy / h) / (nu + nut), yy, initial=0.0)
+    return yy, U
+
+
+@pytest.mark.parametrize("surface", ["damped", "symmetry"])
+def test_agrees_with_continuous_model(surface, damped, symmetric):
+    grid, config, state = damped if surface == "damped" else symmetric
+    y, U_exact = continuous_solution(grid.y_centres[0], surface)
+    yc = grid.y_centres
+    ratio = state.U[:, 0] / np.interp(yc, y, U_exact)
+    # Near-wall discretisation error of the wall-function grid: measured
+    # 1.4 % (first interior cells), 0.7 % in the outer flow.
+    assert np.max(np.abs(ratio - 1.0)) < 0.02
+    assert np.max(np.abs(ratio[yc > 0.2 * DEPTH] - 1.0)) < 0.01
 
 
 def test_reynolds_stress_linear_and_momentum_balance(damped):
     grid, config, state = damped
     nu_t = eddy_viscosity(state.k, state.eps, config.constants)
-    rs = diagnostics.reynolds_stress(grid, state.U, nu_t)[:, 0]
+    rs = diagnostics.reynolds_stress(grid, state.U, nu_t, config.viscosity)[:, 0]
     total = rs + diagnostics.viscous_stress(grid, state.U, config.viscosity)[:, 0]
     y = grid.y_faces[1:-1]
     expected = config.shear_velocity**2 * (1.0 - y / DEPTH)
@@ -129,7 +178,8 @@ def test_k_decreases_upward_and_surface_damping(damped, symmetric):
 
 
 def test_grid_independence():
-    # Doubling ny (32 -> 64 uniform; y_1 0.60 -> 0.30 mm) changes U_m < 1 %.
+    # Doubling ny (32 -> 64 uniform; y_1 0.60 -> 0.30 mm) changes U_m < 1 %
+    # (measured 0.16 %).
     grid, config, coarse = steady(ny=32)
     grid2, _, fine = steady(ny=64)
     um1 = diagnostics.depth_mean_velocity(grid, coarse.U)

@@ -1,0 +1,269 @@
+"""``bedload verify``: the verification suite, on the real LIGGGHTS.
+
+Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "detail"}``;
+``tolerance`` is relative unless the name says otherwise. The checks:
+
+- ``free_fall``: one grain under the template gravity; velocity Verlet is exact for a
+  constant acceleration, so the trajectory matches y0 + v0 t + a t^2/2 to round-off.
+- ``restitution``: a grain dropped head-on on the highest grain of the frozen bed; the
+  ratio of normal velocities after/before is the configured e (Hertz damping from e).
+- ``settling_velocity``: one grain (d = 5 mm, sigma/rho = 2.6) released in still water,
+  through LIGGGHTS and the coupler; expected from the force balance with the
+  reference drag law (``coupling.drag.terminal_velocity``).
+- ``momentum_exchange``: grains in flight under the two-way k-epsilon flow; over every
+  interval the change of the grains' momentum measured in LIGGGHTS, less gravity, equals
+  the impulse the fluid lost.
+- ``volume_projection``: the projection of the grain volumes (grains straddling cells,
+  the periodic seam and the bed) conserves the total.
+- ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v``: 200 000
+  sampled fluctuations at y = 0.2 h of the clear-water k-epsilon solution against
+  -<uv> = nu_t dU/dy, sigma_u = 1.052 sqrt(k), sigma_v = 0.581 sqrt(k).
+- ``clear_water_log_law``: the steady clear-water depth-mean velocity of case S1 against
+  (u*/kappa)(ln(30 h/k_s) - 1).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .case import Case
+from .config import BedConfig, DemConfig, DomainConfig, ParticleConfig
+from .dem import BED_TYPE, MOBILE_TYPE, FluidFacts, GranularBed, gravity_vector
+from .liggghts import Liggghts
+
+
+def _result(name, measured, expected, tolerance, passed, detail=""):
+    return {"name": name, "measured": float(measured), "expected": float(expected), "tolerance": float(tolerance),
+            "passed": bool(passed), "detail": detail}
+
+
+def _small_bed(lmp, **particle_kw) -> GranularBed:
+    bed = GranularBed(lmp, ParticleConfig(**particle_kw), BedConfig(), DomainConfig(length_x=0.05, width=0.03),
+                      DemConfig(), FluidFacts(slope=0.05, depth=0.0385), seed=7)
+    bed.build()
+    return bed
+
+
+def _row(lmp, atom_id):
+    return int(np.flatnonzero(lmp.atom_array("id") == atom_id)[0])
+
+
+def check_free_fall(workdir: Path) -> dict:
+    with Liggghts(workdir / "free_fall.log") as lmp:
+        bed = _small_bed(lmp)
+        g, ex, ey = gravity_vector(bed.particles, bed.fluid)
+        bed.add_grains(1, y_range=(bed.y_origin + 0.03, bed.y_origin + 0.031))
+        gid = bed.max_id()
+        row = _row(lmp, gid)
+        v0 = np.array([0.1, 0.05, 0.0])
+        lmp.atom_array("v")[row] = v0
+        x0 = lmp.atom_array("x")[row].copy()
+        steps = 2000
+        bed.run(steps, setup=True)
+        t = steps * bed.dem.timestep
+        disp = lmp.atom_array("x")[_row(lmp, gid)] - x0
+        expected = v0 * t + 0.5 * g * np.array([ex, ey, 0.0]) * t * t
+        disp[0] -= bed.domain.length_x * np.round((disp[0] - expected[0]) / bed.domain.length_x)
+        err = float(np.max(np.abs(disp - expected)) / np.max(np.abs(expected)))
+    return _result("free_fall", err, 0.0, 1e-9, err <= 1e-9,
+                   "max |x - x_analytic| / max |x_analytic - x0| after 2000 steps")
+
+
+def check_restitution(workdir: Path, e: float = 0.8) -> dict:
+    with Liggghts(workdir / "restitution.log") as lmp:
+        bed = _small_bed(lmp, restitution=e, streamwise_gravity=False)
+        types, x = lmp.atom_array("type"), lmp.atom_array("x")
+        rows = np.flatnonzero(types == BED_TYPE)
+        target = x[rows[np.argmax(x[rows, 1])]].copy()
+        d = bed.particles.diameter
+        bed.add_grains(1, y_range=(target[1] + 1.3 * d, target[1] + 1.31 * d))
+        gid = bed.max_id()
+        row = _row(lmp, gid)
+        lmp.atom_array("x")[row] = target + [0.0, 1.3 * d, 0.0]
+        lmp.atom_array("v")[row] = [0.0, -0.3, 0.0]
+        bed.run(1, setup=True)
+        vy, gap = [], []
+        for _ in range(1500):
+            bed.run(2)
+            row = _row(lmp, gid)
+            vy.append(lmp.atom_array("v")[row, 1])
+            gap.append(np.linalg.norm(lmp.atom_array("x")[row] - target) - d)
+        vy, gap = np.array(vy), np.array(gap)
+        touching = np.flatnonzero(gap < 0)
+        ratio = -vy[touching[-1] + 1] / vy[touching[0] - 1] if touching.size else math.nan
+    return _result("restitution", ratio, e, 0.03, abs(ratio - e) <= 0.03 * e,
+                   "normal velocity ratio of a head-on impact on a frozen bed grain")
+
+
+def settling_case(depth: float = 0.6) -> Case:
+    """Still water, one grain of 5 mm glass (sigma/rho = 2.6), no fluctuations, gravity normal to the bed."""
+    return Case(name="settling").replace(
+        flow={"slope": 1e-6, "depth": depth}, domain={"length_x": 0.03, "width": 0.03},
+        particles={"streamwise_gravity": False}, coupling={"flow": "still", "two_way": False},
+        dispersion={"enabled": False}, supply={"q_s": 0.0})
+
+
+def check_settling_velocity(workdir: Path) -> dict:
+    from .coupler import Coupler
+    from .drag import terminal_velocity
+
+    case = settling_case()
+    with Liggghts(workdir / "settling.log") as lmp:
+        c = Coupler(case, lmp)
+        top = c.dem.y_origin + case.flow.depth
+        c.add_grains(1)  # placed near the bed by default; move it to the top
+        row = np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0]
+        lmp.atom_array("x")[row, 1] = top - 0.02
+        speeds = []
+        while c.time < 0.7:
+            c.step()
+            s = c.sample
+            if c.time > 0.6:
+                speeds.append(s.fluid_v[0] - s.v[0])  # relative to the local fluid
+        measured = float(np.mean(speeds))
+        height = float(c.sample.y[0])
+    p, f = case.particles, case.flow
+    g_normal = f.gravity * math.sqrt(1.0 - f.slope ** 2)
+    expected = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity, g_normal)
+    return _result("settling_velocity", measured, expected, 0.01, abs(measured - expected) <= 0.01 * expected,
+                   f"mean relative fall speed over 0.6-0.7 s after release, grain at y = {height:.3f} m")
+
+
+def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
+    from .coupler import Coupler
+
+    case = Case(name="exchange").replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
+    worst = 0.0
+    with Liggghts(workdir / "exchange.log") as lmp:
+        c = Coupler(case, lmp)
+        d = case.particles.diameter
+        lo = c.bed_facts.crest_level + 2 * d
+        c.add_grains(30, y_range=(lo, c.dem.y_origin + case.flow.depth - 2 * d))
+        g, ex, ey = gravity_vector(case.particles, c.dem.fluid)
+        gravity = g * np.array([ex, ey])
+        for _ in range(intervals):
+            mobile = lmp.atom_array("type") == MOBILE_TYPE
+            mass = lmp.atom_array("rmass")[mobile].copy()
+            ids = lmp.atom_array("id")[mobile].copy()
+            p0 = (mass[:, None] * lmp.atom_array("v")[mobile][:, :2]).sum(axis=0)
+            c.step()
+            mobile = lmp.atom_array("type") == MOBILE_TYPE
+            assert np.array_equal(np.sort(lmp.atom_array("id")[mobile]), np.sort(ids))
+            p1 = (lmp.atom_array("rmass")[mobile][:, None] * lmp.atom_array("v")[mobile][:, :2]).sum(axis=0)
+            drag_impulse = (p1 - p0) - mass.sum() * gravity * c.interval
+            scale = float(np.max(np.abs(drag_impulse)))
+            worst = max(worst, float(np.max(np.abs(drag_impulse + c.exchange.fluid))) / scale,
+                        float(np.max(np.abs(drag_impulse - c.exchange.particles))) / scale)
+        contacts = c.dem.grain_contacts()
+    return _result("momentum_exchange", worst, 0.0, 1e-10, worst <= 1e-10,
+                   f"max over {intervals} intervals of |grain momentum change - gravity + fluid impulse| / "
+                   f"|drag impulse|, 30 grains in flight ({contacts} contacts)")
+
+
+def check_volume_projection() -> dict:
+    from cfd.grid import Grid
+
+    from .exchange import project_to_cells
+
+    grid = Grid(length_x=0.2, nx=8, depth=0.04, ny=32, stretching=1.05)
+    rng = np.random.default_rng(3)
+    n = 5000
+    d = 0.005
+    x = np.concatenate([rng.uniform(-0.01, 0.21, n - 200), np.full(100, 0.0), np.full(100, 0.2 - 1e-9)])
+    y = np.concatenate([rng.uniform(-0.004, 0.042, n - 200), rng.uniform(0, 0.003, 200)])
+    volume = np.full(n, math.pi / 6 * d ** 3)
+    total = project_to_cells(grid, x, y, volume, d).sum()
+    err = abs(total - volume.sum()) / volume.sum()
+    return _result("volume_projection", err, 0.0, 1e-12, err <= 1e-12,
+                   "5000 grains incl. the periodic seam, below the bed and at the lid, stretched 8 x 32 grid")
+
+
+def _clear_water(case: Case):
+    from cfd.solver import FlowModel
+
+    flow = FlowModel(case.fluid_grid(), case.flow_config())
+    flow.solve_steady()
+    return flow
+
+
+def check_fluctuations() -> list[dict]:
+    from .coupler import centred_velocity, velocity_gradient
+    from .dispersion import EddyDispersion
+
+    case = Case()
+    flow = _clear_water(case)
+    grid = flow.grid
+    U_c = centred_velocity(flow.state.U)
+    dUdy = velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
+    j = int(np.argmin(np.abs(grid.y_centres - 0.2 * case.flow.depth)))
+    k, eps = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0])
+    nu_t, g = float(flow.eddy_viscosity()[j, 0]), float(dUdy[j, 0])
+    n = 200_000
+    disp = EddyDispersion(12345)
+    ids = np.arange(1, n + 1)
+    u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, g), 1e-3)
+    stress, su, sv = float(np.mean(u * v)), float(np.std(u)), float(np.std(v))
+    return [
+        _result("fluctuation_stress", stress, -nu_t * g, 0.02, abs(stress + nu_t * g) <= 0.02 * nu_t * g,
+                "sampled <u'v'> against -nu_t dU/dy at y = 0.2 h, 200 000 samples"),
+        _result("fluctuation_sigma_u", su, 1.052 * math.sqrt(k), 0.02, abs(su / (1.052 * math.sqrt(k)) - 1) <= 0.02,
+                "sampled sigma_u against 1.052 sqrt(k)"),
+        _result("fluctuation_sigma_v", sv, 0.581 * math.sqrt(k), 0.02, abs(sv / (0.581 * math.sqrt(k)) - 1) <= 0.02,
+                "sampled sigma_v against 0.581 sqrt(k)"),
+    ]
+
+
+def check_clear_water_log_law() -> dict:
+    case = Case()
+    flow = _clear_water(case)
+    grid = flow.grid
+    U = flow.state.U.mean(axis=1)
+    measured = float(np.sum(U * grid.dy) / case.flow.depth)
+    u_star = case.shear_velocity
+    expected = u_star / 0.41 * (math.log(30.0 * case.flow.depth / case.roughness) - 1.0)
+    return _result("clear_water_log_law", measured, expected, 0.05, abs(measured / expected - 1) <= 0.05,
+                   "depth-mean velocity of the steady clear-water solution, case S1")
+
+
+CHECKS = ("free_fall", "restitution", "settling_velocity", "momentum_exchange", "volume_projection",
+          "fluctuation_stress", "clear_water_log_law")
+
+
+def run_checks(only: list[str] | None = None) -> list[dict]:
+    """Run the checks (all, or those named in ``only``)."""
+    wanted = set(only or CHECKS)
+    unknown = wanted - set(CHECKS)
+    if unknown:
+        raise ValueError(f"unknown check(s) {sorted(unknown)}; known: {', '.join(CHECKS)}")
+    out: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        if "free_fall" in wanted:
+            out.append(check_free_fall(work))
+        if "restitution" in wanted:
+            out.append(check_restitution(work))
+        if "settling_velocity" in wanted:
+            out.append(check_settling_velocity(work))
+        if "momentum_exchange" in wanted:
+            out.append(check_momentum_exchange(work))
+        if "volume_projection" in wanted:
+            out.append(check_volume_projection())
+        if "fluctuation_stress" in wanted:
+            out.extend(check_fluctuations())
+        if "clear_water_log_law" in wanted:
+            out.append(check_clear_water_log_law())
+    return out
+
+
+def format_checks(checks: list[dict]) -> str:
+    lines = [f"{'check':<22}{'measured':>14}{'expected':>14}{'tolerance':>11}  result"]
+    for c in checks:
+        lines.append(f"{c['name']:<22}{c['measured']:>14.6g}{c['expected']:>14.6g}{c['tolerance']:>11.1e}  "
+                     f"{'pass' if c['passed'] else 'FAIL'}")
+    passed = sum(c["passed"] for c in checks)
+    lines.append(f"{passed} passed, {len(checks) - passed} failed")
+    return "\n".join(lines)

@@ -1,0 +1,192 @@
+"""Report generator: figures, page and table from synthetic run directories (DESIGN 7, 8).
+
+The synthetic runs follow the documented layout of ``run.h5`` (coupling/output.py) with
+exact clear-water profiles: a rough-bed log law for U, -<uv> = u*^2 (1 - y/h) and the
+parabolic eddy viscosity nu_t = kappa u* y (1 - y/h), for which the kappa diagnostic is 1.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from coupling.report import FIGURES, kappa_diagnostic, load_run, log_law, make_report, read_observations
+
+KAPPA = 0.41
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def case_config(name, model, bed="fixed", slope=0.03, depth=0.0385, diameter=0.005):
+    return {"name": name,
+            "flow": {"slope": slope, "depth": depth, "gravity": 9.81, "density": 1000.0, "roughness": 0.0,
+                     "viscosity": 1e-6},
+            "particles": {"diameter": diameter, "density": 2600.0, "model": model},
+            "bed": {"kind": bed}}
+
+
+def write_run(root, name, model, bed="fixed", slope=0.03, depth=0.0385, ny=16, H_mean=0.012, q_s=5.0e-4):
+    """A run directory with exact log-law profiles; spin-up rows hold garbage that must be ignored."""
+    case = case_config(name, model, bed, slope, depth)
+    g, d = 9.81, 0.005
+    u_star = math.sqrt(g * depth * slope)
+    y = (np.arange(ny) + 0.5) * depth / ny
+    eta = y / depth
+    U = log_law(y, u_star, d, KAPPA)
+    profiles = {"U": U, "V": 0 * y, "k": 4.78 * u_star ** 2 * np.exp(-2 * eta), "eps": 0 * y + 1e-3,
+                "nu_t": KAPPA * u_star * y * (1 - eta), "reynolds_stress": u_star ** 2 * (1 - eta),
+                "C": 0.02 * np.exp(-y / d), "F_x": 0 * y, "S_k": 0 * y}
+    phase = np.array([0, 0, 1, 1, 1], dtype=float)
+    run_dir = root / f"{name}_{model}"
+    run_dir.mkdir()
+    with h5py.File(run_dir / "run.h5", "w") as h5:
+        h5.attrs["case"] = json.dumps(case)
+        h5.attrs["case_name"] = name
+        h5.attrs["model"] = model
+        h5["grid/y_centres"] = y
+        p = h5.create_group("profiles")
+        p["time"] = np.arange(len(phase)) * 0.05
+        p["phase"] = phase
+        for key, value in profiles.items():
+            rows = np.tile(value, (len(phase), 1))
+            rows[phase == 0] = -99.0          # spin-up rows: not part of the measured mean
+            p[key] = rows
+        for key, value in {"U_mean": 1.0, "u_star_bed": u_star, "q_s": q_s, "n_mobile": 100}.items():
+            p[key] = np.full(len(phase), float(value))
+        s = h5.create_group("statistics")
+        y_bins = np.arange(-0.5 * d + 0.125 * d, depth, 0.25 * d)
+        s["y"] = y_bins
+        s["u_p"] = np.where(y_bins > 0, 0.5 + 0.05 * y_bins / d, np.nan)
+        pdf = np.exp(-np.maximum(y_bins, 0) / d)
+        s["existence_pdf"] = pdf / (pdf.sum() * 0.25 * d)
+        s["concentration"] = profiles["C"]
+        bins = np.linspace(0.0, 90.0, 46)
+        s["angle_bins"] = bins
+        centres = 0.5 * (bins[1:] + bins[:-1])
+        for key, mode in (("impact_pdf", 15.0), ("rebound_pdf", 35.0)):
+            hist = np.exp(-0.5 * ((centres - mode) / 8.0) ** 2)
+            s[key] = hist / (hist.sum() * 2.0)
+        s.attrs.update({"H_max": 3 * d, "q_s": q_s, "grain_contacts": 1.5, "n_hops": 10, "samples": 100})
+        if H_mean is not None:
+            s.attrs["H_mean"] = H_mean
+    shields = u_star ** 2 / (1.6 * g * d)
+    summary = {"case": name, "model": model, "bed": bed, "U_mean": float(np.mean(U)), "u_star": u_star,
+               "u_star_bed": u_star, "shields": shields, "q_s": q_s,
+               "q_s_target": 5.21e-4 if bed == "fixed" else None,
+               "Phi": q_s / math.sqrt(1.6 * g * d ** 3), "H_mean": H_mean, "H_max": 3 * d,
+               "grain_contacts": 1.5, "steady_state": {"steady": model == "saltation"}}
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    runs = [write_run(root, "S1", "saltation"), write_run(root, "S1", "collision", H_mean=None, q_s=4.0e-4)]
+    observations = root / "observations.csv"
+    observations.write_text("case,y,U,shields,q_s\n"
+                            "S1,0.005,0.80,0.144,5.0e-4\n"
+                            "S1,0.020,1.20,,\n"
+                            ",0.010,1.00,0.2,9e-4\n")
+    out = root / "report"
+    page = make_report(runs, out, observations=observations)
+    return {"runs": runs, "out": out, "page": page}
+
+
+def test_every_figure_is_a_png(report):
+    for name in FIGURES:
+        path = report["out"] / name
+        assert path.is_file(), name
+        assert path.read_bytes()[:8] == PNG_SIGNATURE, name
+        assert path.stat().st_size > 10_000, name     # a drawn figure, not an empty canvas
+
+
+def test_page_names_both_runs_and_every_figure(report):
+    text = open(report["page"], encoding="utf-8").read()
+    assert report["page"].endswith("report.md")
+    assert "S1 saltation" in text and "S1 collision" in text
+    for name in FIGURES:
+        assert f"]({name})" in text, name
+    assert "Reading the κ diagnostic" in text
+    # same case, both models: a comparison sentence with both U_mean and q_s
+    assert "In case S1" in text and "U_mean is" in text and "q_s is" in text
+    # H_mean None of the collision run is shown as missing, not as a number or 'None'
+    collision_row = next(line for line in text.splitlines() if line.startswith("| S1 | collision"))
+    assert "—" in collision_row and "None" not in collision_row
+    assert (report["out"] / "report.html").is_file()
+
+
+def test_report_json_equals_the_summaries(report):
+    table = json.loads((report["out"] / "report.json").read_text())
+    assert [r["model"] for r in table["runs"]] == ["saltation", "collision"]
+    for row, run_dir in zip(table["runs"], report["runs"]):
+        summary = json.loads((run_dir / "summary.json").read_text())
+        for key in ("case", "model", "bed", "shields", "U_mean", "q_s", "q_s_target", "H_mean", "H_max",
+                    "grain_contacts", "Phi", "u_star"):
+            assert row[key] == summary[key], key
+        assert row["steady_state"] == summary["steady_state"]["steady"]
+    assert table["figures"] == list(FIGURES)
+
+
+def test_kappa_diagnostic_is_one_on_an_exact_log_layer():
+    u_star, h = 0.106, 0.0385
+    y = np.linspace(0.01, 0.99, 50) * h
+    nu_t = KAPPA * u_star * y * (1 - y / h)
+    reynolds_stress = u_star ** 2 * (1 - y / h)
+    np.testing.assert_allclose(kappa_diagnostic(y, reynolds_stress, nu_t, u_star), 1.0, rtol=0, atol=1e-6)
+    # a log layer of slope 1/0.3 reads 0.41/0.3
+    nu_low = 0.3 * u_star * y * (1 - y / h)
+    np.testing.assert_allclose(kappa_diagnostic(y, reynolds_stress, nu_low, u_star), KAPPA / 0.3, atol=1e-6)
+    # no eddy viscosity: undefined, not infinite
+    assert np.isnan(kappa_diagnostic(np.array([0.01]), np.array([0.0]), np.array([0.0]), u_star)).all()
+
+
+def test_loaded_profiles_are_measured_phase_means(report):
+    run = load_run(report["runs"][0])
+    # spin-up rows hold -99: the mean over phase == 1 is the exact profile
+    np.testing.assert_allclose(run.profiles["U"], log_law(run.y, run.u_star, run.roughness, KAPPA), rtol=1e-12)
+    K = kappa_diagnostic(run.y, run.profiles["reynolds_stress"], run.profiles["nu_t"], run.u_star)
+    np.testing.assert_allclose(K, 1.0, atol=1e-6)
+
+
+def test_observations_are_grouped_by_case(tmp_path):
+    path = tmp_path / "obs.csv"
+    path.write_text("case,y,U\nS1,0.01,1.0\nS1,0.02,1.1\nS2,0.01,0.9\n")
+    obs = read_observations(path)
+    assert "transport" not in obs
+    assert [(c, len(y)) for c, y, _ in obs["profile"]] == [("S1", 2), ("S2", 1)]
+
+
+@pytest.mark.parametrize("content, missing", [
+    ("depth,velocity\n0.01,1.0\n", ["'y'", "'U'", "'shields'"]),
+    ("y,q_s\n0.01,1e-4\n", ["'U'", "'shields'"]),
+    ("", ["empty"]),
+])
+def test_bad_observations_file_is_a_value_error(tmp_path, content, missing):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    with pytest.raises(ValueError) as info:
+        read_observations(path)
+    message = str(info.value)
+    assert "bad.csv" in message
+    for word in missing:
+        assert word in message
+
+
+def test_non_numeric_observation_names_the_line(tmp_path):
+    path = tmp_path / "text.csv"
+    path.write_text("y,U\n0.01,fast\n")
+    with pytest.raises(ValueError, match=r"text\.csv, line 2: column 'U'"):
+        read_observations(path)
+
+
+def test_make_report_rejects_bad_csv_before_drawing(tmp_path):
+    run = write_run(tmp_path, "S1", "saltation")
+    path = tmp_path / "bad.csv"
+    path.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="bad.csv"):
+        make_report([run], tmp_path / "out", observations=path)
+    assert not (tmp_path / "out" / "velocity_profile.png").exists()
