@@ -12,7 +12,8 @@ from the defaults documented here (``bedload cases --defaults`` prints them all)
     [dem]         timestep [s], skin, thermo_every
     [dispersion]  enabled, c_u, c_v, lifetime_factor, redraw_every_step
     [coupling]    interval [s], source_window [s], two_way, flow
-    [supply]      q_s [m2/s], tolerance, control_window [s], min_spinup, max_spinup [s], initial_grains
+    [supply]      q_s [m2/s], tolerance, control_window [s], min_spinup, max_spinup [s], initial_grains,
+                  control, max_grains
     [run]         sim_time [s], seed
     [output]      profile_every [s], snapshot_every [s], checkpoint_every [s]
 
@@ -35,6 +36,8 @@ from cfd.grid import Grid
 
 from .config import (FLOW_MODES, BedConfig, ConfigError, DemConfig, DomainConfig, ParticleConfig, check,
                      check_types)
+
+MAX_BED_GRAINS = 2.0e6  # frozen grains of the largest bed accepted
 
 
 @dataclass(frozen=True)
@@ -139,7 +142,8 @@ class SupplyConfig:
     control_window : float
         Averaging window of the controller [s].
     min_spinup : float
-        Shortest spin-up [s], for the flow to adjust to the grains.
+        Shortest spin-up [s], for the flow to adjust to the grains (the depth-mean
+        momentum of S1 relaxes over about 2 s).
     max_spinup : float
         Longest spin-up [s]; the grain count is frozen then in any case.
     initial_grains : int
@@ -147,18 +151,22 @@ class SupplyConfig:
     control : bool
         Let the controller change the grain count during spin-up (False: keep
         ``initial_grains`` throughout).
+    max_grains : int
+        Largest count the controller may reach (0: three monolayers of the bed area).
     """
 
     q_s: float = 5.21e-4
     tolerance: float = 0.1
-    control_window: float = 0.25
-    min_spinup: float = 1.0
-    max_spinup: float = 5.0
+    control_window: float = 0.5
+    min_spinup: float = 3.0
+    max_spinup: float = 10.0
     initial_grains: int = 0
     control: bool = True
+    max_grains: int = 0
 
     def __post_init__(self) -> None:
         check_types(self, "supply")
+        check("supply", "max_grains", self.max_grains, 0 <= self.max_grains <= 10_000_000, "must be in [0, 1e7]")
         check("supply", "q_s", self.q_s, 0 <= self.q_s <= 0.1, "must be in [0, 0.1] m2/s")
         check("supply", "tolerance", self.tolerance, 0.005 <= self.tolerance <= 1, "must be in [0.005, 1]")
         check("supply", "control_window", self.control_window, 0.01 <= self.control_window <= 100,
@@ -286,6 +294,15 @@ class Case:
               f"must be at least 4 grain diameters ({4 * d} m)")
         check("domain", "width", self.domain.width, self.domain.width >= 4 * d,
               f"must be at least 4 grain diameters ({4 * d} m)")
+        bed_grains = 1.15 * 2.0 / math.sqrt(3.0) * self.domain.length_x * self.domain.width / d ** 2
+        check("domain", "length_x", self.domain.length_x, bed_grains <= MAX_BED_GRAINS,
+              f"with domain.width = {self.domain.width} m and particles.diameter = {d} m the frozen bed "
+              f"needs {bed_grains:.3g} grains, more than {MAX_BED_GRAINS:.0f}: use a smaller domain or larger grains")
+        if self.bed.kind == "erodible":
+            thickness = self.bed.erodible_layers * 0.85 * 2.0 / math.sqrt(3.0) * (math.pi / 6.0) * d / 0.58
+            check("bed", "erodible_layers", self.bed.erodible_layers, thickness <= 0.5 * self.flow.depth,
+                  f"gives a deposit about {thickness:.4f} m thick, more than half the depth flow.depth = "
+                  f"{self.flow.depth} m")
         y1 = self.fluid_grid(y_bottom=0.0).y_centres[0]
         ks = self.roughness
         check("grid", "ny", self.grid.ny, y1 > ks / 30.0,
@@ -296,6 +313,14 @@ class Case:
     def roughness(self) -> float:
         """Equivalent roughness k_s [m]: the case's, or the grain diameter."""
         return self.flow.roughness or self.particles.diameter
+
+    @property
+    def max_grains(self) -> int:
+        """Largest mobile-grain count of the spin-up controller: the case's, or three monolayers."""
+        if self.supply.max_grains:
+            return self.supply.max_grains
+        area = self.domain.length_x * self.domain.width
+        return int(3 * 2.0 / math.sqrt(3.0) * area / self.particles.diameter ** 2)
 
     @property
     def steps_per_interval(self) -> int:

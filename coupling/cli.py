@@ -102,6 +102,8 @@ def cmd_run(args) -> int:
     from .case import ConfigError
     from .run import Run, RunDirectoryExists
 
+    if args.resume:
+        return _resume_run(args)
     try:
         case = resolve_case(args.case)
         changes = {}
@@ -135,13 +137,59 @@ def cmd_run(args) -> int:
         raise UserError(str(exc)) from None
     except ConfigError as exc:
         raise UserError(str(exc)) from None
+    return _report_run(args, summary, out, rank, run)
+
+
+def _report_run(args, summary: dict, out: Path, rank: int, run) -> int:
     if rank != 0:
         return 0
     if args.json:
         print(json.dumps(summary))
     else:
         print(_format_summary(summary, out))
-    return 0 if summary.get("stop_reason") in ("stop_time",) else EXIT_STOPPED
+    reason = summary.get("stop_reason", "")
+    if reason.startswith("interrupted") and run.last_checkpoint_time is not None:
+        print(f"bedload: run {reason} at t = {run.coupler.time:.3f} s; checkpoint written at "
+              f"t = {run.last_checkpoint_time:.3f} s. Continue with: bedload run --resume {out}", file=sys.stderr)
+    return 0 if reason in ("stop_time",) else EXIT_STOPPED
+
+
+def _resume_run(args) -> int:
+    """``bedload run --resume DIR``: continue the run of DIR from its last checkpoint."""
+    from .case import ConfigError
+    from .checkpoint import NoCheckpoint, read_checkpoint
+    from .run import Run
+
+    given = [name for name, value in (("a case", args.case), ("--model", args.model), ("--sim-time", args.sim_time),
+                                      ("--seed", args.seed), ("--out", args.out), ("--force", args.force))
+             if value not in (None, False)]
+    if given:
+        raise UserError(f"--resume continues a run as it was started: drop {', '.join(given)}")
+    out = Path(args.resume)
+    if not out.is_dir():
+        raise UserError(f"run directory {str(out)!r} does not exist")
+    try:
+        state = read_checkpoint(out)
+    except NoCheckpoint as exc:
+        raise UserError(f"cannot resume: {exc}") from None
+    done = out / "summary.json"
+    if done.is_file():
+        try:
+            finished = json.loads(done.read_text()).get("stop_reason") == "stop_time"
+        except (OSError, ValueError):
+            finished = False
+        if finished:
+            raise UserError(f"the run in {str(out)!r} is complete (summary.json says stop_time); nothing to resume")
+    comm = _mpi_comm()
+    rank = 0 if comm is None else comm.Get_rank()
+    _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
+    log.info("resuming %s from t = %.6f s", out, state["time"])
+    try:
+        run = Run.resume(out, comm=comm, progress=not args.no_progress, command=" ".join(sys.argv))
+        summary = run.execute()
+    except (ConfigError, ValueError, NoCheckpoint) as exc:
+        raise UserError(f"cannot resume {str(out)!r}: {exc}") from None
+    return _report_run(args, summary, out, rank, run)
 
 
 def _format_summary(s: dict, out: Path) -> str:
@@ -195,6 +243,34 @@ def _log_to(path: Path | None, quiet: bool) -> None:
     root.addHandler(sh)
 
 
+def cmd_check(args) -> int:
+    """Validate a case, run the guards, build both phases and advance a few intervals."""
+    import tempfile
+
+    from .case import ConfigError
+    from .coupler import Coupler
+    from .guards import preflight
+    from .liggghts import Liggghts
+
+    try:
+        case = resolve_case(args.case)
+        warnings = preflight(case)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    for w in warnings:
+        print(f"bedload: warning: {w}", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as tmp:
+        with Liggghts(Path(tmp) / "liggghts.log", journal=Path(tmp) / "journal.in") as lmp:
+            coupler = Coupler(case, lmp)
+            if case.bed.kind == "fixed":
+                coupler.add_grains(max(1, min(case.supply.initial_grains or 20, 200)))
+            for _ in range(args.intervals):
+                coupler.step()
+            n = coupler.dem.mobile_count()
+    print(f"{case.name}: valid; DEM and fluid built, {args.intervals} coupling intervals run with {n} mobile grains")
+    return 0
+
+
 # -- other commands -------------------------------------------------------------------------
 def cmd_doctor(args) -> int:
     from .doctor import diagnose, format_report
@@ -223,9 +299,18 @@ def cmd_clearwater(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .verify import format_checks, run_checks
+    import tempfile
 
-    checks = run_checks(only=args.only)
+    from .liggghts import _stdout_to
+    from .verify import CHECKS, format_checks, run_checks
+
+    unknown = set(args.only or ()) - set(CHECKS)
+    if unknown:
+        raise UserError(f"unknown check(s) {', '.join(sorted(unknown))}; known: {', '.join(CHECKS)}")
+    # several engine instances open in this process; LIGGGHTS then prints style-table
+    # warnings on stdout, which must not mix with the report
+    with tempfile.TemporaryDirectory() as tmp, _stdout_to(Path(tmp) / "engine.stdout"):
+        checks = run_checks(only=args.only)
     print(json.dumps(checks) if args.json else format_checks(checks))
     return 0 if all(c["passed"] for c in checks) else 1
 
@@ -265,10 +350,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int)
     p.add_argument("--out", help="run directory (default runs/CASE-MODEL)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run directory")
+    p.add_argument("--resume", metavar="DIR", help="continue the run of DIR from its last checkpoint "
+                   "(the case is read from the checkpoint)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (last line)")
     p.add_argument("--ranks", type=int, default=0, help="launch on N MPI ranks through mpirun")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("check", help="validate a case and try it: build both phases, run a few intervals")
+    p.add_argument("case", nargs="?", help="built-in case name or a .toml file")
+    p.add_argument("--intervals", type=int, default=5)
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("cases", help="list the built-in cases")
     p.add_argument("--json", action="store_true")
@@ -291,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, required=True)
     p.add_argument("--ks", type=float, default=0.005)
     p.add_argument("--nx", type=int, default=1)
-    p.add_argument("--ny", type=int, default=48)
+    p.add_argument("--ny", type=int, default=32)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_clearwater)
 

@@ -25,13 +25,22 @@ that the total force it receives in each interval is the instantaneous total: av
 shape, exact momentum. The correction is spread with the averaged grain volume.
 
 MPI. Each rank handles its own grains; the cell totals (a few hundred numbers) are
-summed over the ranks, and every rank advances an identical fluid.
+summed over the ranks, and every rank advances an identical fluid. Each rank draws the
+fluctuations of its grains from its own random stream (seeded with the rank), so that
+grains on different ranks are not given the same draws; the held eddy of a grain that
+moved to another rank goes with it (``coupling.handover``).
+
+Timing. ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in the DEM
+(``run N``), in the exchange (reading the grains, interpolation, fluctuations, drag,
+projection, reduction over the ranks, source averaging) and in the fluid step, with
+``time.perf_counter`` (a few calls per interval, negligible).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import time as wallclock
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +55,7 @@ from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from .dispersion import DispersionParameters, EddyDispersion, particle_turbulence_source
 from .drag import drag_force
 from .exchange import interpolate_fields, project_to_cells
+from .handover import hand_over
 from .liggghts import Liggghts
 
 log = logging.getLogger(__name__)
@@ -112,7 +122,10 @@ class Coupler:
         An open LIGGGHTS instance (serial, or on the communicator ``lmp.comm``).
     """
 
-    def __init__(self, case: Case, lmp: Liggghts):
+    def __init__(self, case: Case, lmp: Liggghts, restore: dict | None = None):
+        """``restore`` (from ``coupling.checkpoint``): ``restart_file``, ``facts`` and
+        ``forces`` to read the DEM back instead of building it; the flow is then left
+        unsolved, for ``load_state_dict``."""
         self.case = case
         self.lmp = lmp
         self.comm = lmp.comm
@@ -120,7 +133,7 @@ class Coupler:
         self.dem = GranularBed(lmp, case.particles, case.bed, case.domain, case.dem,
                                FluidFacts(slope=flow.slope, depth=flow.depth, density=flow.density,
                                           gravity=flow.gravity), seed=case.run.seed)
-        self.bed_facts: BedFacts = self.dem.build()
+        self.bed_facts: BedFacts = self.dem.build() if restore is None else self.dem.restore(**restore)
         bottom = self.bed_facts.fluid_bottom
         self.grid = case.fluid_grid(y_bottom=bottom)
         bed_condition = "rough_wall" if bottom == 0.0 else "no_slip"
@@ -129,10 +142,13 @@ class Coupler:
             self.flow = LogLawFlow(self.grid, self.flow_config, still=case.coupling.flow == "still")
         else:
             self.flow = FlowModel(self.grid, self.flow_config)
-            if bottom == 0.0:
+            if bottom == 0.0 and restore is None:
                 self.flow.solve_steady()
         d = case.dispersion
-        self.dispersion = EddyDispersion(case.run.seed + 1000003, DispersionParameters(
+        dispersion_seed = case.run.seed + 1000003
+        if self.comm is not None and self.comm.Get_size() > 1:
+            dispersion_seed = np.random.SeedSequence(dispersion_seed, spawn_key=(self.comm.Get_rank(),))
+        self.dispersion = EddyDispersion(dispersion_seed, DispersionParameters(
             c_u=max(d.c_u, 1e-12), c_v=max(d.c_v, 1e-12), lifetime_factor=d.lifetime_factor,
             redraw_every_step=d.redraw_every_step))
         self.volumes = self.grid.volumes(case.domain.width)
@@ -152,6 +168,7 @@ class Coupler:
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
+        self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
 
     # -- MPI helpers ---------------------------------------------------------------
     def allreduce(self, array: np.ndarray) -> np.ndarray:
@@ -183,6 +200,8 @@ class Coupler:
     # -- one interval --------------------------------------------------------------
     def step(self) -> None:
         """Advance both phases by one coupling interval."""
+        clock = wallclock.perf_counter
+        t_start = clock()
         case, lmp = self.case, self.lmp
         p = case.particles
         rho, nu = case.flow.density, case.flow.viscosity
@@ -195,6 +214,10 @@ class Coupler:
         y = pos[:, 1] - self.dem.y_origin
         roughness = self.flow_config.roughness if self.grid.y_bottom == 0.0 else None
         at = interpolate_fields(self.grid, self.fluid_fields(), x, y, log_law_roughness=roughness)
+        if self.comm is not None and self.comm.Get_size() > 1 and case.dispersion.enabled:
+            previous = self.sample.ids if self.sample is not None else np.zeros(0, dtype=np.int64)
+            top = max(int(ids.max()) if len(ids) else 0, int(previous.max()) if len(previous) else 0)
+            hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
         if case.dispersion.enabled and len(ids):
             u_f, v_f = self.dispersion.sample(ids, at["k"], at["eps"], at["nu_t"], at["dUdy"], self.interval)
             if case.dispersion.c_u == 0.0:
@@ -228,8 +251,10 @@ class Coupler:
         self.sample = GrainSample(ids.copy(), x, y, pos[:, 2].copy(), vel[:, 0].copy(), vel[:, 1].copy(),
                                   vel[:, 2].copy(), at["U"] + u_f, at["V"] + v_f, force)
 
+        t_dem = clock()
         self.dem.run(n, setup=self.needs_setup)
         self.needs_setup = False
+        t_exchange = clock()
 
         # grains to cells: impulse over the interval (as a mean force), volumes, work
         per_grain = np.column_stack([impulse[:, 0] / self.interval, impulse[:, 1] / self.interval,
@@ -256,13 +281,19 @@ class Coupler:
         if not case.coupling.two_way:
             fluid_impulse = -particle_impulse  # the fluid is held fixed: nothing is exchanged
         self.exchange = Exchange(particle_impulse, fluid_impulse)
+        t_fluid = clock()
         self.flow.advance(self.interval, self.sources)
+        t_end = clock()
         self._accumulate_budget(rho)
         self.intervals += 1
         self.time = self.intervals * self.interval
         dem_time = self.lmp.timestep * dt - self._dem_time0
         if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
             raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
+        t = self.timings
+        t["dem"] += t_exchange - t_dem
+        t["fluid"] += t_end - t_fluid
+        t["exchange"] += (t_dem - t_start) + (t_fluid - t_exchange) + (clock() - t_end)
 
     # -- momentum budget of the fluid column ---------------------------------------------
     def reset_budget(self) -> None:
@@ -328,18 +359,24 @@ class Coupler:
             self.needs_setup = True
         return made
 
-    def remove_grains(self, n: int) -> int:
-        gone = self.dem.remove_grains(n)
+    def remove_grains(self, n: int, slowest: bool = False) -> int:
+        gone = self.dem.remove_grains(n, slowest=slowest)
         if gone:
             self.needs_setup = True
         return gone
 
     # -- state for checkpoints ---------------------------------------------------------
     def state_dict(self) -> dict:
+        """Everything of this rank that the next interval depends on (copies; the DEM
+        itself goes to a LIGGGHTS restart file: ``coupling.checkpoint``)."""
+        budget = getattr(self, "_budget", None)
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
                 "avg_force": self._avg_force.copy(), "avg_volume": self._avg_volume.copy(),
                 "avg_work": self._avg_work.copy(), "have_average": self._have_average,
-                "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state}
+                "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state,
+                "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
+                "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
+                "budget": dict(budget) if budget is not None else None}
 
     def load_state_dict(self, state: dict) -> None:
         self.flow.load_state_dict(state["flow"])
@@ -351,3 +388,11 @@ class Coupler:
         self.time = float(state["time"])
         self.intervals = int(state["intervals"])
         self.dem.rng.bit_generator.state = state["dem_rng"]
+        if "needs_setup" in state:
+            self.needs_setup = bool(state["needs_setup"])
+            self.concentration = np.array(state["concentration"])
+            self.sources = state["sources"]
+            self.exchange = state["exchange"]
+            self._dem_time0 = float(state["dem_time0"])
+            if state["budget"] is not None:
+                self._budget = dict(state["budget"])

@@ -171,17 +171,12 @@ class GranularBed:
     def build(self) -> BedFacts:
         """Create the box, build the bed, set gravity, drag hook, integration and model."""
         p, d = self.particles, self.particles.diameter
-        g_mag, gx, gy = gravity_vector(p, self.fluid)
         area = self.domain.length_x * self.domain.width
         steps = max(1, int(round(self.bed.settle_time / self.dem.timestep)))
-        nprocs = 1 if self.lmp.comm is None else self.lmp.comm.Get_size()
-        self.lmp.commands(render(
-            "common", processors="* 1 *" if nprocs > 1 else "1 1 1",
-            length_x=self.domain.length_x, width=self.domain.width,
-            y_low=self.y_wall - 0.01 * d, y_high=self.y_high,
-            skin=self.dem.skin * d, youngs_modulus=p.youngs_modulus, poisson_ratio=p.poisson_ratio,
-            restitution=p.restitution, friction=p.friction, dem_timestep=self.dem.timestep,
-            y_wall=self.y_wall, thermo_every=self.dem.thermo_every))
+        self.lmp.commands(render("engine", processors=self._processors()))
+        self.lmp.commands(render("box", length_x=self.domain.length_x, width=self.domain.width,
+                                 y_low=self.y_wall - 0.01 * d, y_high=self.y_high))
+        self._common_settings()
         n_insert = int(math.ceil(1.15 * HEX_MONOLAYER * area / d ** 2))
         self.lmp.commands(render(
             "bed_fixed", length_x=self.domain.length_x, width=self.domain.width,
@@ -190,11 +185,7 @@ class GranularBed:
             n_insert=n_insert, gravity=self.fluid.gravity, settle_steps=steps,
             seed_template=prime_seed(self.seed, 1), seed_distribution=prime_seed(self.seed, 2),
             seed_insert=prime_seed(self.seed, 3)))
-        self.lmp.commands(render("drag_hook"))
-        self.lmp.commands(render("gravity", gravity_magnitude=g_mag, gravity_x=gx, gravity_y=gy))
-        self.lmp.commands(render("integrate"))
-        self.lmp.commands(render(f"model_{p.model}"))
-        self.lmp.commands(render("contacts"))
+        self._model_settings()
         n_deposit = 0
         if self.bed.kind == "erodible":
             n_deposit = self._deposit(area, steps)
@@ -206,6 +197,90 @@ class GranularBed:
                  self.facts.n_bed, self.facts.crest_level, self.facts.packing, self.facts.coverage, n_deposit)
         return self.facts
 
+    def restore(self, restart_file, facts: BedFacts, forces: dict) -> BedFacts:
+        """Read box and grains from a LIGGGHTS restart file instead of building them.
+
+        The settings are issued again in the order of ``build`` (LIGGGHTS restart files
+        hold atoms, groups and the per-atom data of restartable fixes -- the drag hook and
+        the contact history -- but no pair style, fix or variable). ``facts`` are the bed
+        facts measured when the bed was built, ``forces`` the result of ``forces()`` taken
+        when the restart file was written: the engine is set up and the force and torque
+        of the last step put back, so that the next ``run ... pre no`` continues exactly
+        as the run that wrote the file (see ``resetup``).
+        """
+        self.lmp.commands(render("engine", processors=self._processors()))
+        self.lmp.commands(render("restart", restart_file=str(restart_file)))
+        self._common_settings()
+        self._model_settings()
+        self.facts = facts
+        self.y_origin = facts.y_origin
+        self.lmp.commands(render("lid", y_lid=self.y_origin + self.fluid.depth))
+        self.lmp.command("run 0 pre yes post no")
+        self.set_forces(forces)
+        log.info("bed restored from %s: %d grains, %d frozen", restart_file, self.lmp.natoms, facts.n_bed)
+        return self.facts
+
+    def write_restart(self, path) -> None:
+        """Write box, grains and restartable per-atom fix data to ``path`` (collective)."""
+        self.lmp.command(f"write_restart {path}")
+
+    def resetup(self) -> None:
+        """Set the engine up again without changing its dynamics (collective).
+
+        ``run 0 pre yes post no`` rebuilds ghosts and neighbour lists, sorts the atoms and
+        recomputes the forces -- with the contact damping at the full-step velocities
+        instead of the half-step ones of the last step, a small but real change of the
+        next half-kick. So the force and torque of the last step are taken before and put
+        back after: what remains is the rebuilt neighbour lists and atom order, the same
+        as in a run that starts from a restart file written here. A run resumed from such
+        a file continues bit for bit as the run that wrote it.
+        """
+        saved = self.forces()
+        self.lmp.command("run 0 pre yes post no")
+        self.set_forces(saved)
+
+    def forces(self) -> dict:
+        """Copies of ids, force and torque of every atom (all ranks), sorted by id."""
+        ids = self._gather_values(self.lmp.atom_array("id").astype(np.int64))
+        f = self._gather_rows(self.lmp.atom_array("f"))
+        torque = self._gather_rows(self.lmp.atom_array("torque"))
+        order = np.argsort(ids)
+        return {"ids": ids[order], "f": f[order], "torque": torque[order]}
+
+    def set_forces(self, saved: dict) -> None:
+        """Write force and torque of this rank's atoms from ``forces()`` (matched by id)."""
+        ids = self.lmp.atom_array("id").astype(np.int64)
+        where = np.searchsorted(saved["ids"], ids)
+        if len(ids) and (np.any(where >= len(saved["ids"])) or np.any(saved["ids"][np.minimum(
+                where, len(saved["ids"]) - 1)] != ids)):
+            raise RuntimeError("the saved forces do not cover the atoms of the engine")
+        self.lmp.atom_array("f")[:] = saved["f"][where]
+        self.lmp.atom_array("torque")[:] = saved["torque"][where]
+
+    def _gather_rows(self, values: np.ndarray) -> np.ndarray:
+        if self.lmp.comm is None:
+            return np.array(values)
+        return np.vstack(self.lmp.comm.allgather(np.array(values)))
+
+    def _processors(self) -> str:
+        nprocs = 1 if self.lmp.comm is None else self.lmp.comm.Get_size()
+        return "* 1 *" if nprocs > 1 else "1 1 1"
+
+    def _common_settings(self) -> None:
+        p, d = self.particles, self.particles.diameter
+        self.lmp.commands(render(
+            "common", skin=self.dem.skin * d, youngs_modulus=p.youngs_modulus, poisson_ratio=p.poisson_ratio,
+            restitution=p.restitution, friction=p.friction, dem_timestep=self.dem.timestep,
+            y_wall=self.y_wall, thermo_every=self.dem.thermo_every))
+
+    def _model_settings(self) -> None:
+        g_mag, gx, gy = gravity_vector(self.particles, self.fluid)
+        self.lmp.commands(render("drag_hook"))
+        self.lmp.commands(render("gravity", gravity_magnitude=g_mag, gravity_x=gx, gravity_y=gy))
+        self.lmp.commands(render("integrate"))
+        self.lmp.commands(render(f"model_{self.particles.model}"))
+        self.lmp.commands(render("contacts"))
+
     def _deposit(self, area: float, steps: int) -> int:
         n = self.deposit_count
         bottom, top = self.deposit_fill
@@ -216,7 +291,7 @@ class GranularBed:
             damping=self.inertial_density * self.particles.volume / DEPOSIT_RESPONSE_TIME,
             seed_template=prime_seed(self.seed, 4), seed_distribution=prime_seed(self.seed, 5),
             seed_insert=prime_seed(self.seed, 6)))
-        return int(np.sum(self.lmp.atom_array("type") == MOBILE_TYPE))
+        return self.mobile_count()  # all ranks: measure_bed gathers when it is > 0
 
     def measure_bed(self, n_deposit: int = 0) -> BedFacts:
         """Crest level, packing and coverage of the frozen layer (local atoms, reduced on MPI)."""
@@ -280,21 +355,8 @@ class GranularBed:
         d = self.particles.diameter
         top = self.y_origin + self.fluid.depth - d
         lo, hi = y_range or (self.facts.surface_level + 0.6 * d, min(top, self.facts.surface_level + 6 * d))
-        existing = self._all_positions()
-        chosen = []
-        attempts = 0
-        while len(chosen) < n and attempts < 200 * n:
-            attempts += 1
-            cand = np.array([self.rng.uniform(0, self.domain.length_x), self.rng.uniform(lo, hi),
-                             self.rng.uniform(0, self.domain.width)])
-            pts = np.vstack([existing] + [np.array(chosen)] if chosen else [existing])
-            if pts.size:
-                delta = pts - cand
-                delta[:, 0] -= self.domain.length_x * np.round(delta[:, 0] / self.domain.length_x)
-                delta[:, 2] -= self.domain.width * np.round(delta[:, 2] / self.domain.width)
-                if np.min(np.einsum("ij,ij->i", delta, delta)) < (1.02 * d) ** 2:
-                    continue
-            chosen.append(cand)
+        existing = self._all_positions()  # collective: every rank takes part
+        chosen = self._place(n, lo, hi, existing) if self.rank == 0 else []
         if self.lmp.comm is not None:
             chosen = self.lmp.comm.bcast(chosen, root=0)
         for x, y, z in chosen:
@@ -308,14 +370,69 @@ class GranularBed:
                 self.lmp.atom_array("v")[newest, 0] = velocity_x
         return len(chosen)
 
-    def remove_grains(self, n: int) -> int:
-        """Delete ``n`` mobile grains chosen at random; returns the number deleted."""
+    @property
+    def rank(self) -> int:
+        return 0 if self.lmp.comm is None else self.lmp.comm.Get_rank()
+
+    def _place(self, n: int, lo: float, hi: float, existing: np.ndarray) -> list:
+        """Up to ``n`` random centres in [0, L) x [lo, hi] x [0, W) at least 1.02 d from
+        ``existing`` and from each other (periodic in x and z), drawn in vectorised batches."""
+        from scipy.spatial import cKDTree
+
+        d = self.particles.diameter
+        clearance = 1.02 * d
+        L, W = self.domain.length_x, self.domain.width
+        span = hi - lo
+        # y is not periodic: give the tree a period far larger than the domain
+        box = np.array([L, span + 10.0 * d + 1.0, W])
+        shift = np.array([0.0, lo - 5.0 * d, 0.0])
+
+        def wrap(points):
+            q = np.asarray(points, dtype=float).reshape(-1, 3) - shift
+            q[:, 0] %= L
+            q[:, 2] %= W
+            return np.clip(q, 0.0, np.nextafter(box, 0.0))
+
+        near = existing[(existing[:, 1] > lo - 2 * d) & (existing[:, 1] < hi + 2 * d)] if len(existing) else existing
+        accepted = np.zeros((0, 3))
+        for _ in range(50):
+            if len(accepted) >= n:
+                break
+            m = 4 * (n - len(accepted)) + 16
+            cand = np.column_stack([self.rng.uniform(0, L, m), self.rng.uniform(lo, hi, m), self.rng.uniform(0, W, m)])
+            blockers = np.vstack([near, accepted]) if len(accepted) else near
+            if len(blockers):
+                free = np.isinf(cKDTree(wrap(blockers), boxsize=box).query(wrap(cand), k=1,
+                                                                         distance_upper_bound=clearance)[0])
+                cand = cand[free]
+            if len(cand) > 1:  # candidates clear of each other: drop the later one of each close pair
+                pairs = cKDTree(wrap(cand), boxsize=box).query_pairs(clearance, output_type="ndarray")
+                keep = np.ones(len(cand), dtype=bool)
+                for i, j in pairs[np.argsort(pairs[:, 1])] if len(pairs) else ():
+                    if keep[i]:
+                        keep[j] = False
+                cand = cand[keep]
+            accepted = np.vstack([accepted, cand[: n - len(accepted)]])
+        return [tuple(p) for p in accepted]
+
+    def remove_grains(self, n: int, slowest: bool = False) -> int:
+        """Delete ``n`` mobile grains, chosen at random or, with ``slowest``, the slowest ones
+        (grains come to rest in a deposit); returns the number deleted."""
         if n <= 0:
             return 0
         ids = self._all_mobile_ids()
         if not len(ids):
             return 0
-        pick = self.rng.choice(ids, size=min(n, len(ids)), replace=False)
+        if slowest:
+            types = self.lmp.atom_array("type")
+            mobile = types == MOBILE_TYPE
+            local_ids = self.lmp.atom_array("id")[mobile]
+            speed = np.linalg.norm(self.lmp.atom_array("v")[mobile], axis=1)
+            all_ids, all_speed = self._gather_values(local_ids), self._gather_values(speed)
+            order = np.lexsort((all_ids, all_speed))
+            pick = all_ids[order[:min(n, len(all_ids))]]
+        else:
+            pick = self.rng.choice(ids, size=min(n, len(ids)), replace=False)
         if self.lmp.comm is not None:
             pick = self.lmp.comm.bcast(pick, root=0)
         for start in range(0, len(pick), 200):

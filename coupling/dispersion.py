@@ -325,6 +325,12 @@ class EddyDispersion:
         self._remaining[ids] -= dt
         return u_fluct, v_fluct
 
+    def per_id_state(self, max_id: int) -> list[np.ndarray]:
+        """The per-id state arrays, grown to hold ``max_id`` (views: for the MPI hand-over
+        of grains that change rank, ``coupling.handover``; stale after the next ``sample``)."""
+        self._grow(int(max_id))
+        return [self._r_u, self._r_2, self._remaining, self._seen]
+
     def forget(self, ids) -> None:
         """Mark grains (e.g. deleted ones whose id may be reused) for a fresh draw."""
         ids = np.asarray(ids, dtype=np.intp)

@@ -216,9 +216,11 @@ class Liggghts:
         if not self.handle:
             raise RuntimeError("this LIGGGHTS instance is closed")
         if self._journal:
+            # flushed to the OS, which keeps it when this process dies (LIGGGHTS' exit or
+            # MPI_Abort); no fsync: it only guards against a crash of the OS and cost
+            # about 0.9 ms per command, 20 % of a 50-step interval of the default case
             self._journal.write(line + "\n")
             self._journal.flush()
-            os.fsync(self._journal.fileno())
         self.lib.lammps_command(self.handle, line.encode())
 
     def commands(self, text: str | Iterable[str]) -> None:

@@ -19,7 +19,12 @@
     /spinup               time, n_grains, q_s of each control window
 
 Appends go to chunked, resizable datasets; the file is flushed every ``flush_every``
-wall-clock seconds and at the end, so a killed run keeps everything up to its last flush.
+wall-clock seconds, at every checkpoint and at the end, so a killed run keeps everything
+up to its last flush. The file is written in the oldest HDF5 format that holds it (the
+default ``libver``): the newer superblock of ``libver="latest"`` records "open for
+writing" in the file, and a file left so by a killed process cannot be opened again
+without ``h5clear``. On resume (``coupling.checkpoint``) the rows written after the
+checkpoint are cut away (``truncate``, ``delete_particle_snapshots``).
 """
 
 from __future__ import annotations
@@ -66,7 +71,7 @@ class RunFile:
 
     def __init__(self, path: Path, flush_every: float = 10.0, resume: bool = False):
         self.path = Path(path)
-        self.h5 = h5py.File(self.path, "a" if resume else "w", libver="latest")
+        self.h5 = h5py.File(self.path, "a" if resume else "w")
         self.flush_every = flush_every
         self._last_flush = wallclock.monotonic()
 
@@ -107,6 +112,24 @@ class RunFile:
             if isinstance(ds, h5py.Dataset) and ds.shape and ds.shape[0] > length:
                 ds.resize(length, axis=0)
 
+    def rows(self, group: str) -> int:
+        """Number of records of ``group`` (rows of its ``time`` dataset; 0 if absent)."""
+        if group not in self.h5 or "time" not in self.h5[group]:
+            return 0
+        return int(self.h5[group]["time"].shape[0])
+
+    def particle_snapshots(self) -> int:
+        """Number of particle snapshot groups."""
+        return len(self.h5["snapshots/particles"]) if "snapshots/particles" in self.h5 else 0
+
+    def delete_particle_snapshots(self, first: int) -> None:
+        """Delete the particle snapshots of index ``first`` and later."""
+        if "snapshots/particles" not in self.h5:
+            return
+        g = self.h5["snapshots/particles"]
+        for name in [n for n in g if int(n) >= first]:
+            del g[name]
+
     def write_particles(self, index: int, time: float, arrays: dict) -> None:
         g = self.h5.require_group("snapshots/particles")
         name = f"{index:06d}"
@@ -140,8 +163,14 @@ class RunFile:
         if wallclock.monotonic() - self._last_flush >= self.flush_every:
             self.flush()
 
-    def flush(self) -> None:
+    def flush(self, durable: bool = False) -> None:
+        """Write the file's buffers to the operating system; ``durable`` also fsyncs them."""
         self.h5.flush()
+        if durable:
+            try:
+                os.fsync(self.h5.id.get_vfd_handle())
+            except (OSError, ValueError, TypeError):  # a driver without a file descriptor
+                pass
         self._last_flush = wallclock.monotonic()
 
     def close(self) -> None:

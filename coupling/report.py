@@ -413,6 +413,9 @@ def figure_velocity_profile(runs, colours, out: Path, observations: dict) -> str
             continue
         above = (r.y > 0.0) & np.isfinite(U)
         ax.plot(U[above], r.y[above], "o-", color=c, ms=3, lw=1.4, label=r.label)
+        clear = clear_water_profile(r)
+        if clear is not None:
+            ax.plot(clear["U"], clear["y"], "--", color=c, lw=0.9, alpha=0.8, label=f"{r.label}: clear water")
         drawn = True
         key = (r.u_star, r.roughness, r.depth)
         colour, y_low = laws.get(key, (c, np.inf))
@@ -476,6 +479,33 @@ def figure_tke(runs, colours, out):
         "k/u*²", "Turbulent kinetic energy", lambda eta: NEZU_K * np.exp(-2.0 * eta), "Nezu 4.78 exp(−2y/h)")
 
 
+_CLEAR_WATER: dict = {}
+
+
+def clear_water_profile(run: "Run") -> dict | None:
+    """The steady clear-water k-epsilon solution of a run's flow condition (same grid), or None.
+
+    It is the reference against which the particles' effect is read: the k-epsilon model has
+    a wake of its own, so K departs from 1 in the outer flow even without grains.
+    """
+    flow, grid = run.case.get("flow", {}), run.case.get("grid", {})
+    if run.bed != "fixed" or not flow:
+        return None
+    key = (flow.get("slope"), run.depth, run.roughness, grid.get("ny", 32), grid.get("stretching", 1.0),
+           flow.get("surface", "damped"))
+    if key not in _CLEAR_WATER:
+        try:
+            from cfd.clearwater import clearwater_json
+
+            _CLEAR_WATER[key] = clearwater_json(slope=key[0], depth=key[1], ks=key[2], nx=1, ny=key[3],
+                                                stretching=key[4], surface=key[5])["profile"]
+        except Exception as exc:  # a report must not fail for want of its reference line
+            logger.warning("no clear-water reference for %s: %s", run.label, exc)
+            _CLEAR_WATER[key] = None
+    profile = _CLEAR_WATER[key]
+    return None if profile is None else {k: np.asarray(v, dtype=float) for k, v in profile.items()}
+
+
 def figure_kappa_diagnostic(runs, colours, out):
     fig, ax = _profile_axes("K = (0.41 y/u*)(−⟨uv⟩/ν_t)", "y/d", "κ diagnostic")
     drawn = False
@@ -486,6 +516,11 @@ def figure_kappa_diagnostic(runs, colours, out):
         above = r.y > 0.0
         K = kappa_diagnostic(r.y[above], r.profiles["reynolds_stress"][above], r.profiles["nu_t"][above], r.u_star)
         ax.plot(K, r.y[above] / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
+        clear = clear_water_profile(r)
+        if clear is not None:
+            K_clear = kappa_diagnostic(clear["y"], clear["reynolds_stress"], clear["nu_t"], r.u_star)
+            ax.plot(K_clear, clear["y"] / r.diameter, "--", color=c, lw=0.9, alpha=0.8,
+                    label=f"{r.label}: clear water")
         y_top = max(y_top, r.depth / r.diameter)
         drawn = True
     if not drawn:
@@ -654,7 +689,8 @@ CAPTIONS = {
                           "κ = 0.41.",
     "tke.png": "Turbulent kinetic energy k/u*² against y/h with Nezu's law 4.78 exp(−2y/h).",
     "kappa_diagnostic.png": "κ diagnostic K = (0.41 d/u*)(−⟨uv⟩/ν_t)(y/d) = (0.41 y/u*) dU/dy against y/d; "
-                            "K = 1 on a log layer with κ = 0.41 and K = 0.41/0.3 ≈ 1.37 on one with κ = 0.3.",
+                            "K = 1 on a log layer with κ = 0.41 and K = 0.41/0.3 ≈ 1.37 on one with κ = 0.3; "
+                            "dashed: the clear-water k–ε solution of the same flow condition (fixed-bed runs).",
     "particle_velocity.png": "Mean particle velocity u_p divided by the depth-mean fluid velocity U_m, "
                              "against y/d.",
     "existence_pdf.png": "Existence probability density of the grain elevation, p(y) d, against y/d.",

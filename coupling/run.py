@@ -10,12 +10,22 @@ sets the number of mobile grains so that q_s meets the case's supply; the grain 
 then frozen and the measured phase runs ``run.sim_time`` seconds, over which the particle
 statistics are accumulated. On an erodible bed there is no spin-up control: the
 transport is an output; the first ``supply.max_spinup`` seconds are spin-up all the same.
+
+Checkpoints (``coupling.checkpoint``) go to ``checkpoint/``: one when the bed is built,
+then every ``output.checkpoint_every`` seconds of simulated time, and on SIGTERM or SIGINT
+(honoured at the next sync point, at most ``SYNC_EVERY`` seconds of simulated time later;
+a second SIGINT aborts at once). ``Run.resume(run_dir)`` continues a run from its last
+checkpoint to its end; a serial run so resumed gives the same results, bit for bit, as
+the run left uninterrupted.
 """
 
 from __future__ import annotations
 
+import copy
+import json
 import logging
 import math
+import shutil
 import signal
 import time as wallclock
 from dataclasses import dataclass, field
@@ -24,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import Case
+from .case import Case, case_from_dict
+from .checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
 from .coupler import Coupler
 from .liggghts import Liggghts, version_line
 from .output import RunFile, write_json_atomic
@@ -37,6 +48,7 @@ log = logging.getLogger(__name__)
 VERSION = "0.1.0"
 RUNAWAY_SPEED = 50.0  # [m/s]: a grain this fast means the DEM has blown up
 CONTACT_EVERY = 20  # intervals between engine contact counts
+SYNC_EVERY = 0.05  # [s] simulated time between sync points (where a signal is honoured)
 
 
 class RunDirectoryExists(FileExistsError):
@@ -71,32 +83,66 @@ class Run:
         Show a progress bar on standard error.
     force : bool
         Overwrite an existing run directory.
+    checkpoint : dict, optional
+        A checkpoint of this run directory to continue from (use ``Run.resume``).
     """
 
     def __init__(self, case: Case, out_dir: Path, comm=None, progress: bool = True, force: bool = False,
-                 command: str = ""):
+                 command: str = "", checkpoint: dict | None = None):
         self.case = case
         self.out = Path(out_dir)
         self.comm = comm
         self.rank = 0 if comm is None else comm.Get_rank()
         self.progress = progress and self.rank == 0
         self.command = command
-        if self.rank == 0:
+        self.checkpoint = checkpoint
+        self.last_checkpoint_time = None
+        self._wall_before = 0.0
+        if checkpoint is not None:
+            size = 1 if comm is None else comm.Get_size()
+            if checkpoint["ranks"] != size:
+                raise ValueError(f"the checkpoint of {str(self.out)!r} was written by {checkpoint['ranks']} "
+                                 f"rank(s); resume it on as many (this run has {size})")
+        elif self.rank == 0:
             if self.out.exists() and any(self.out.iterdir()) and not force:
                 raise RunDirectoryExists(f"run directory {str(self.out)!r} exists; use --force to overwrite "
                                          "or --out to choose another")
             self.out.mkdir(parents=True, exist_ok=True)
             for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log", "liggghts.log.screen"):
                 (self.out / stale).unlink(missing_ok=True)
+            for stale in self.out.glob("liggghts.log.[0-9]*"):
+                stale.unlink(missing_ok=True)
+            shutil.rmtree(self.out / CHECKPOINT_DIR, ignore_errors=True)
         if comm is not None:
             comm.Barrier()
         self._signal = None
 
+    @classmethod
+    def resume(cls, out_dir: Path, comm=None, progress: bool = True, command: str = "") -> "Run":
+        """The run of ``out_dir``, set to continue from its last checkpoint.
+
+        The case is the one stored in the checkpoint; nothing in the directory is removed.
+        Raises ``coupling.checkpoint.NoCheckpoint`` when there is no complete checkpoint.
+        """
+        state = read_checkpoint(out_dir)
+        case = case_from_dict(json.loads(state["case"]))
+        return cls(case, out_dir, comm=comm, progress=progress, command=command, checkpoint=state)
+
     # -- setup -----------------------------------------------------------------------
     def _open(self) -> None:
         case = self.case
+        ckpt = self.checkpoint
+        if ckpt is not None and self.rank == 0:
+            _keep_previous_log(self.out / "liggghts.log")
+        if self.comm is not None:
+            self.comm.Barrier()
         self.lmp = Liggghts(self.out / "liggghts.log", comm=self.comm, journal=self.out / "journal.in")
-        self.coupler = Coupler(case, self.lmp)
+        if ckpt is None:
+            self.coupler = Coupler(case, self.lmp)
+        else:
+            self.coupler = Coupler(case, self.lmp, restore={"restart_file": ckpt["restart_path"],
+                                                           "facts": ckpt["bed_facts"], "forces": ckpt["dem_forces"]})
+            self.coupler.load_state_dict(ckpt["coupler"][self.rank])
         c = self.coupler
         d = case.particles.diameter
         self.stats = ParticleStatistics(depth=case.flow.depth, y_low=c.grid.y_bottom - 0.5 * d,
@@ -105,10 +151,14 @@ class Run:
                                         near_bed=c.bed_facts.crest_level - c.dem.y_origin + 0.75 * d)
         fixed = case.bed.kind == "fixed"
         self.controller = SupplyController(case.supply.q_s, case.supply.tolerance, case.supply.control_window,
-                                           case.supply.max_spinup, case.supply.min_spinup)
+                                           case.supply.max_spinup, case.supply.min_spinup,
+                                           case.max_grains, detect_capacity=case.particles.model == "collision")
         if not fixed or case.supply.q_s == 0.0 or not case.supply.control:
             self.controller.frozen = True
         self.file = None
+        if ckpt is not None:
+            self._open_resumed(ckpt)
+            return
         if self.rank == 0:
             self.file = RunFile(self.out / "run.h5")
             bed = c.bed_facts
@@ -131,6 +181,35 @@ class Run:
         self.phase = PhaseRecorder()
         self.snapshot_index = 0
         self.measure_start = 0.0
+        self.phase_name = "spinup"
+        self.controlled = not self.controller.frozen
+
+    def _open_resumed(self, ckpt: dict) -> None:
+        """Driver state and output files as they were at the checkpoint."""
+        r = ckpt["run"]
+        self.stats.load_state_dict(ckpt["stats"][self.rank])
+        self.controller.load_state_dict(r["controller"])
+        self.measuring = r["measuring"]
+        self.phase = r["phase_recorder"]
+        self.snapshot_index = r["snapshot_index"]
+        self.measure_start = r["measure_start"]
+        self.phase_name = r["phase"]
+        self.controlled = r["controlled"]
+        self.clear_U_mean = r["clear_U_mean"]
+        self._wall_before = r["wall_time"]
+        self.last_checkpoint_time = ckpt["time"]
+        if self.rank == 0:
+            self.file = RunFile(self.out / "run.h5", resume=True)
+            rows = ckpt["h5_rows"]
+            for group in ("profiles", "snapshots/fluid"):
+                if self.file.rows(group) < rows[group]:
+                    raise RuntimeError(f"run.h5 holds {self.file.rows(group)} rows of /{group}, fewer than the "
+                                       f"{rows[group]} of the checkpoint")
+                self.file.truncate(group, rows[group])
+            self.file.delete_particle_snapshots(rows["particles"])
+            self.file.h5.attrs["resumed"] = int(self.file.h5.attrs.get("resumed", 0)) + 1
+            self.file.flush(durable=True)
+        log.info("resumed from the checkpoint at t = %.6f s (%s phase)", ckpt["time"], self.phase_name)
 
     # -- callbacks ---------------------------------------------------------------------
     def _q_s(self) -> float:
@@ -144,17 +223,25 @@ class Run:
         q = self._q_s()
         self.phase.q_sum += q
         self.phase.q_n += 1
-        if self._signal:
-            raise StopRun(f"interrupted by {self._signal}")
+        speed = float(np.max(np.abs(np.concatenate([s.u, s.v, s.w])))) if s is not None and len(s.u) else 0.0
+        signalled = 1.0 if self._signal else 0.0
+        if self.comm is not None:
+            # every rank must stop at the same interval, or the others wait in a collective forever
+            from mpi4py import MPI
+            speed = speed if math.isfinite(speed) else math.inf  # MPI MAX may drop a NaN
+            flags = np.empty(2)
+            self.comm.Allreduce(np.array([speed, signalled]), flags, op=MPI.MAX)
+            speed, signalled = float(flags[0]), float(flags[1])
+            self._signal = self._signal or ("SIGTERM" if signalled else None)
         if not np.all(np.isfinite(c.flow.state.U)):
             raise StopRun("the flow holds non-finite values (NaN): the fluid solver diverged")
-        if s is not None and len(s.u):
-            speed = float(np.max(np.abs(np.concatenate([s.u, s.v, s.w]))))
+        if speed:
             if not math.isfinite(speed) or speed > RUNAWAY_SPEED:
                 raise StopRun(f"a grain moves at {speed:.3g} m/s (limit {RUNAWAY_SPEED}): the DEM blew up; "
                               "reduce dem.timestep or soften particles.youngs_modulus")
         if self.measuring:
-            self.stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1))
+            self.stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
+                              comm=self.comm)
             if c.intervals % CONTACT_EVERY == 0:
                 self.stats.record_contacts(c.dem.grain_contacts())
         else:
@@ -163,13 +250,14 @@ class Run:
             if change > 0:
                 c.add_grains(change)
             elif change < 0:
-                c.remove_grains(-change)
+                c.remove_grains(-change, slowest=self.controller.capacity_limited)
 
     def _record_profiles(self, sim: Simulation) -> None:
         c = self.coupler
         q = self.phase.q_sum / max(self.phase.q_n, 1)
         self.phase.q_sum, self.phase.q_n = 0.0, 0
         n_mobile = c.dem.mobile_count()
+        self._n_mobile = n_mobile  # for the progress bar, which runs on rank 0 only
         if self.rank != 0:
             return
         st = c.flow.state
@@ -218,66 +306,142 @@ class Run:
 
     # -- the run -----------------------------------------------------------------------
     def execute(self) -> dict:
-        """Run both phases; returns the summary (on every rank)."""
-        t_wall = wallclock.monotonic()
-        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
+        """Run both phases (or what remains of them after a checkpoint); returns the summary
+        (on every rank)."""
+        t_wall = self._t_start = wallclock.monotonic()
+        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
 
         def on_signal(signum, frame):
+            if self._signal and signum == signal.SIGINT:
+                raise KeyboardInterrupt  # a second Ctrl-C: stop now, without a checkpoint
             self._signal = signal.Signals(signum).name
 
-        signal.signal(signal.SIGTERM, on_signal)
-        self._open()
-        case = self.case
-        bar = self._make_progress(case.supply.max_spinup + case.run.sim_time)
+        for s in previous:
+            signal.signal(s, on_signal)
         reason = "interrupted"
+        self._bar = None
         try:
-            controlled = not self.controller.frozen
-            spin = Simulation(self.coupler, stop_time=case.supply.max_spinup)
-            self._attach(spin, bar)
-
-            def spun_up(sim):
-                if controlled and self.controller.frozen:
-                    raise StopRun("spun up")
-            spin.add_callback(spun_up, IterationInterval(1))
-            reason = spin.run()
-            if reason not in ("stop_time", "spun up"):
-                return self._finish(reason, t_wall, bar)
-            self.controller.frozen = True
-            self.measuring = True
-            self.measure_start = self.coupler.time
-            if bar is not None:
-                bar.total = round(self.measure_start + case.run.sim_time, 6)
-                bar.refresh()
+            self._open()
+            case = self.case
+            bar = self._bar = self._make_progress(self.measure_start + case.run.sim_time if self.measuring
+                                                  else case.supply.max_spinup + case.run.sim_time)
+            resumed = self.checkpoint is not None
+            if self.phase_name == "spinup":
+                spin = Simulation(self.coupler, stop_time=case.supply.max_spinup)
+                self._attach(spin, bar, spin_up=True)
+                if resumed:
+                    spin.load_state_dict(self.checkpoint["run"]["simulation"])
+                else:
+                    self._checkpoint(spin)  # the built bed: a run killed early resumes from here
+                reason = spin.run()
+                if reason not in ("stop_time", "spun up"):
+                    return self._finish(reason, t_wall, bar)
+                self.controller.frozen = True
+                self.measuring = True
+                self.measure_start = self.coupler.time
+                self.phase_name = "measured"
+                resumed = False
+                if bar is not None:
+                    bar.total = round(self.measure_start + case.run.sim_time, 6)
+                    bar.refresh()
             measured = Simulation(self.coupler, stop_time=self.measure_start + case.run.sim_time)
             self._attach(measured, bar)
+            if resumed:
+                measured.load_state_dict(self.checkpoint["run"]["simulation"])
             reason = measured.run()
         except KeyboardInterrupt:
             reason = "interrupted by SIGINT"
             raise
         finally:
-            summary = self._finish(reason, t_wall, bar)
+            summary = self._finish(reason, t_wall, self._bar)
             for s, handler in previous.items():
                 signal.signal(s, handler)
         return summary
 
-    def _attach(self, sim: Simulation, bar) -> None:
+    def _attach(self, sim: Simulation, bar, spin_up: bool = False) -> None:
         out = self.case.output
         sim.add_callback(self._every_interval, IterationInterval(1), "every_interval")
         sim.add_callback(self._record_profiles, TimeInterval(out.profile_every), "profiles")
         sim.add_callback(self._snapshot, TimeInterval(out.snapshot_every), "snapshots")
+        if spin_up:
+            def spun_up(s):
+                if self.controlled and self.controller.frozen:
+                    raise StopRun("spun up")
+            sim.add_callback(spun_up, IterationInterval(1), "spun_up")
+        # checkpoints come last: everything of the interval is done when its state is saved
+        due = {"checkpoint": False, "sync": False}
+
+        def marker(name):
+            def mark(s):
+                due[name] = True
+            return mark
+        sim.add_callback(marker("checkpoint"), TimeInterval(out.checkpoint_every), "checkpoint")
+        sim.add_callback(marker("sync"), TimeInterval(max(SYNC_EVERY, self.coupler.interval)), "sync")
+
+        def end_of_interval(s):
+            if not (due["checkpoint"] or due["sync"]):
+                return
+            pending = self._agreed_signal()
+            if due["checkpoint"] or pending:
+                self._checkpoint(s)
+            else:
+                self.coupler.dem.resetup()  # as a run resumed from here would start
+            due["checkpoint"] = due["sync"] = False
+            if pending:
+                raise StopRun(f"interrupted by {pending}")
+        sim.add_callback(end_of_interval, IterationInterval(1), "end_of_interval")
         if bar is not None:
             def show(s):
                 bar.n = round(self.coupler.time, 6)
-                bar.set_postfix_str(f"{self.coupler.dem.mobile_count()} grains"
+                bar.set_postfix_str(f"{getattr(self, '_n_mobile', 0)} grains"
                                     f"{'' if self.measuring else ', spin-up'}", refresh=False)
                 bar.refresh()
             sim.add_callback(show, WallTimeInterval(0.5), "progress")
+
+    # -- checkpoints -------------------------------------------------------------------
+    def _agreed_signal(self) -> str | None:
+        """The pending signal, agreed by all ranks (collective)."""
+        if self.comm is None:
+            return self._signal
+        names = self.comm.allgather(self._signal)
+        return next((n for n in names if n), None)
+
+    def _checkpoint(self, sim: Simulation) -> None:
+        """Write a checkpoint now, then set the engine up as a resumed run will (collective)."""
+        c = self.coupler
+        if self.file is not None:
+            self.file.flush(durable=True)
+        forces = c.dem.forces()
+        coupler_states = [c.state_dict()] if self.comm is None else self.comm.gather(c.state_dict(), root=0)
+        stats_states = ([self.stats.state_dict()] if self.comm is None
+                        else self.comm.gather(self.stats.state_dict(), root=0))
+        wall = self._wall_before + wallclock.monotonic() - self._t_start
+
+        def state(restart_name):
+            return {
+                "case": self.case.to_json(), "command": self.command, "time": c.time, "intervals": c.intervals,
+                "ranks": 1 if self.comm is None else self.comm.Get_size(),
+                "bed_facts": c.bed_facts, "dem_forces": forces, "coupler": coupler_states, "stats": stats_states,
+                "run": {"phase": self.phase_name, "controlled": self.controlled, "measuring": self.measuring,
+                        "measure_start": self.measure_start,
+                        "controller": copy.deepcopy(self.controller.state_dict()),
+                        "phase_recorder": copy.deepcopy(self.phase), "snapshot_index": self.snapshot_index,
+                        "clear_U_mean": self.clear_U_mean, "simulation": sim.state_dict(), "wall_time": wall},
+                "h5_rows": {"profiles": self.file.rows("profiles"),
+                            "snapshots/fluid": self.file.rows("snapshots/fluid"),
+                            "particles": self.snapshot_index},
+            }
+        write_checkpoint(self.out, c.dem, state, comm=self.comm)
+        c.dem.resetup()
+        self.last_checkpoint_time = c.time
+        log.info("checkpoint at t = %.6f s", c.time)
 
     def _finish(self, reason: str, t_wall: float, bar) -> dict:
         if getattr(self, "_finished", None) is not None:
             return self._finished
         stats = self.stats.reduced(self.comm) if hasattr(self, "stats") else {}
-        summary = self._summary(stats, reason, wallclock.monotonic() - t_wall) if hasattr(self, "coupler") else {
+        summary = self._summary(stats, reason, self._wall_before + wallclock.monotonic() - t_wall) if hasattr(
+            self, "coupler") else {
             "stop_reason": reason}
         if self.rank == 0:
             if bar is not None:
@@ -310,6 +474,7 @@ class Run:
             "sim_time": round(c.time - self.measure_start, 9) if self.measuring else 0.0,
             "spinup_time": round(self.measure_start, 9),
             "spinup_converged": bool(self.controller.converged),
+            "spinup_capacity_limited": bool(self.controller.capacity_limited),
             "n_mobile": int(c.dem.mobile_count()),
             "U_mean": float(np.mean(U_means)),
             "U_mean_clear_water": float(self.clear_U_mean),
@@ -331,6 +496,17 @@ class Run:
             "seed": case.run.seed,
             "ranks": 1 if self.comm is None else self.comm.Get_size(),
         }
+
+
+def _keep_previous_log(path: Path) -> None:
+    """Move the engine log of an earlier part of the run to ``liggghts.log.N`` (LIGGGHTS
+    overwrites its log)."""
+    if not path.exists():
+        return
+    n = 1
+    while path.with_name(f"{path.name}.{n}").exists():
+        n += 1
+    path.rename(path.with_name(f"{path.name}.{n}"))
 
 
 def _finite(value):

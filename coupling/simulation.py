@@ -47,6 +47,13 @@ class TimeInterval:
             return True
         return False
 
+    def state_dict(self) -> dict:
+        """The next due time (None before the first check), for checkpoints."""
+        return {"next": self.next}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.next = state["next"]
+
 
 class WallTimeInterval:
     """Due every ``seconds`` of wall-clock time."""
@@ -110,10 +117,26 @@ class Simulation:
         """Called once when ``run`` ends, however it ends (in the order added)."""
         self.finalizers.append(func)
 
+    def state_dict(self) -> dict:
+        """Iteration count, start time and the state of every schedule that has one."""
+        return {"iteration": self.iteration, "start_time": self.start_time,
+                "schedules": {cb.name: cb.schedule.state_dict() for cb in self.callbacks
+                              if hasattr(cb.schedule, "state_dict")}}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue a simulation saved with ``state_dict`` (callbacks attached as before)."""
+        self.iteration = int(state["iteration"])
+        self._resumed_start = float(state["start_time"])
+        for cb in self.callbacks:
+            if cb.name in state["schedules"]:
+                cb.schedule.load_state_dict(state["schedules"][cb.name])
+
     def run(self) -> str:
         """Run to ``stop_time``; returns why it stopped (``"stop_time"`` or a callback's reason)."""
         self.wall_start = wallclock.monotonic()
-        self.start_time = self.model.time
+        self.start_time = getattr(self, "_resumed_start", None)
+        if self.start_time is None:
+            self.start_time = self.model.time
         self.stop_reason = ""
         try:
             while self.model.time + 0.5 * self.model.interval < self.stop_time:

@@ -14,7 +14,10 @@ Per coupling interval, from the grains sampled by the coupler:
 - grain-grain contacts from the engine, sampled every ``contact_every`` intervals.
 
 Everything is kept as sums (numpy arrays and counters), so MPI ranks reduce them
-with one sum and checkpoints store them as they are.
+with one sum and checkpoints store them as they are. The hop tracker is per-grain
+memory: under MPI the rows of grains that moved to another rank follow them there
+(``coupling.handover``); the tracker notes the sample at which it last saw each id, and a
+reversal counts only between consecutive samples (never against a stale velocity).
 """
 
 from __future__ import annotations
@@ -24,21 +27,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .handover import hand_over
+
 ANGLE_BINS = np.linspace(0.0, 90.0, 46)  # degrees
 
 
 @dataclass
 class HopTracker:
-    """Per-id memory for collision and hop detection (arrays indexed by atom id)."""
+    """Per-id memory for collision and hop detection (arrays indexed by atom id).
+
+    ``last_sample`` is the sample number at which the id was last seen on this rank.
+    """
 
     last_v: np.ndarray
     last_u: np.ndarray
     max_y: np.ndarray
     seen: np.ndarray
+    last_sample: np.ndarray
 
     @classmethod
     def empty(cls) -> "HopTracker":
-        return cls(np.zeros(0), np.zeros(0), np.full(0, -np.inf), np.zeros(0, dtype=bool))
+        return cls(np.zeros(0), np.zeros(0), np.full(0, -np.inf), np.zeros(0, dtype=bool),
+                   np.zeros(0, dtype=np.int64))
 
     def grow(self, max_id: int) -> None:
         size = self.last_v.size
@@ -49,6 +59,7 @@ class HopTracker:
         self.last_u = np.concatenate([self.last_u, np.zeros(pad)])
         self.max_y = np.concatenate([self.max_y, np.full(pad, -np.inf)])
         self.seen = np.concatenate([self.seen, np.zeros(pad, dtype=bool)])
+        self.last_sample = np.concatenate([self.last_sample, np.zeros(pad, dtype=np.int64)])
 
 
 class ParticleStatistics:
@@ -95,6 +106,7 @@ class ParticleStatistics:
         self.contact_samples = 0
         self.sum_grains = 0.0
         self.tracker = HopTracker.empty()
+        self._held = np.zeros(0, dtype=np.int64)  # ids sampled here last time (MPI hand-over)
 
     @property
     def centres(self) -> np.ndarray:
@@ -104,9 +116,20 @@ class ParticleStatistics:
         """Instantaneous q_s = sum(V u_p)/(L_x W) of this rank's grains [m2/s]."""
         return float(self.grain_volume * np.sum(u) / self.area)
 
-    def record(self, ids, y, u, v, q_s: float, concentration_profile: np.ndarray | None = None) -> None:
-        """Add one interval's sample (this rank's grains; q_s already summed over ranks)."""
+    def record(self, ids, y, u, v, q_s: float, concentration_profile: np.ndarray | None = None,
+               comm=None) -> None:
+        """Add one interval's sample (this rank's grains; q_s already summed over ranks).
+
+        With ``comm`` (more than one rank) the call is collective: the hop memory of
+        grains that changed rank is handed over.
+        """
         self.samples += 1
+        if comm is not None and comm.Get_size() > 1:
+            ids = np.asarray(ids)
+            t = self.tracker
+            t.grow(max(int(ids.max()) if len(ids) else 0, int(self._held.max()) if len(self._held) else 0))
+            hand_over(comm, self._held, ids, [t.last_v, t.last_u, t.max_y, t.seen, t.last_sample])
+            self._held = np.array(ids, dtype=np.int64)
         self.sum_q += q_s
         self.sum_q2 += q_s * q_s
         self.sum_grains += len(ids)
@@ -127,7 +150,8 @@ class ParticleStatistics:
             return
         t = self.tracker
         t.grow(int(ids.max()))
-        seen = t.seen[ids]
+        seen = t.seen[ids] & (t.last_sample[ids] == self.samples - 1)
+        t.max_y[ids[~seen]] = -np.inf  # new here (or back after a gap): its hop is unknown
         hit = seen & (t.last_v[ids] < 0.0) & (v > 0.0) & (y < self.near_bed)
         if np.any(hit):
             u_in, v_in = t.last_u[ids[hit]], t.last_v[ids[hit]]
@@ -147,6 +171,7 @@ class ParticleStatistics:
         t.last_v[ids] = v
         t.last_u[ids] = u
         t.seen[ids] = True
+        t.last_sample[ids] = self.samples
 
     def record_contacts(self, contacts: int) -> None:
         self.sum_contacts += contacts

@@ -3,9 +3,21 @@
 In the periodic domain the number of mobile grains sets the transport rate. Over each
 control window the controller averages q_s = sum(V u_p)/(L_x W); the rate per grain
 q_1 = q_s/N estimates the count N* = q_target/q_1 that would give the target, and the
-controller moves N toward it (at most by half of N per window, at least one grain). It
-is converged after two consecutive windows within the tolerance of the target; then,
-or at the longest spin-up, the count is frozen for the measured phase.
+controller moves N half-way toward it, by at most 15 % of N per window (at least one
+grain): the flow takes about two seconds to adjust to a new grain load, so the controller
+must be slower than that to avoid overshooting.
+It is converged after two consecutive windows within the tolerance of the target (and
+not before the shortest spin-up); then, or at the longest spin-up, the count is frozen
+for the measured phase.
+
+Transport capacity. With inter-particle collisions more grains do not always carry more
+sediment: beyond the flow's capacity added grains come to rest on the bed and q_s falls.
+With ``detect_capacity`` (the collision model) the controller watches for it: when the
+count has grown over three windows while q_s fell, it removes the slowest grains (those
+at rest in the deposit) down to the count that gave the highest q_s and keeps that count
+as a ceiling; once four windows at the ceiling stay below the target (after the shortest
+spin-up) the count is frozen, and ``capacity_limited`` records that the case's q_s exceeds
+what the model's flow can carry.
 """
 
 from __future__ import annotations
@@ -15,6 +27,9 @@ import math
 from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
+
+MAX_STEP = 0.15  # largest relative change of the grain count per control window
+GAIN = 0.5  # fraction of the estimated correction applied per window: the flow lags the grains
 
 
 def initial_grain_count(q_target: float, area: float, grain_volume: float, grain_speed: float) -> int:
@@ -38,6 +53,10 @@ class SupplyController:
         Longest spin-up [s].
     min_time : float
         Shortest spin-up [s]: the flow needs time to adjust to the grains.
+    max_grains : int
+        Largest grain count the controller may reach (0: no limit).
+    detect_capacity : bool
+        Watch for a transport capacity (collision model: added grains can deposit).
     """
 
     target: float
@@ -45,13 +64,17 @@ class SupplyController:
     window: float
     max_time: float
     min_time: float = 0.0
+    max_grains: int = 0
+    detect_capacity: bool = False
     frozen: bool = False
     converged: bool = False
+    capacity_limited: bool = False
     history: list = field(default_factory=list)
     _sum: float = 0.0
     _n: int = 0
     _t_window: float = 0.0
     _good: int = 0
+    _capped: int = 0
 
     def observe(self, q_s: float, n_grains: int, dt: float, time: float) -> int:
         """Add one interval; returns the change of grain count wanted now (0 most of the time)."""
@@ -81,14 +104,49 @@ class SupplyController:
             log.warning("spin-up stopped at the longest spin-up time %.2f s, %.1f %% off the target",
                         self.max_time, 100 * error)
             return 0
-        if abs(error) <= 0.5 * self.tolerance or n_grains == 0 and q_mean == 0:
-            return 0 if n_grains else 1
-        per_grain = q_mean / n_grains if n_grains else 0.0
-        wanted = self.target / per_grain if per_grain > 0 else 2 * max(n_grains, 1)
-        change = wanted - n_grains
-        limit = max(1.0, 0.5 * n_grains)
+        if self.capacity_limited and error < -self.tolerance and n_grains >= self.max_grains:
+            self._capped += 1
+            if self._capped >= 4 and time >= self.min_time:
+                self.frozen = True
+                log.warning("spin-up ends at the transport capacity: q_s = %.3e m2/s with %d grains, "
+                            "%.1f %% below the target", q_mean, n_grains, -100 * error)
+            return 0
+        if error < -self.tolerance and not self.capacity_limited and self._at_capacity(n_grains):
+            return self._fall_back(n_grains)
+        if abs(error) <= 0.5 * self.tolerance:
+            return 0
+        if n_grains == 0:
+            return 1
+        per_grain = q_mean / n_grains
+        wanted = self.target / per_grain if per_grain > 0 else (1 + MAX_STEP) * n_grains
+        change = GAIN * (wanted - n_grains)
+        limit = max(1.0, MAX_STEP * n_grains)
         change = max(-limit, min(limit, change))
-        return int(math.copysign(max(1, round(abs(change))), change)) if change else 0
+        step = int(math.copysign(max(1, round(abs(change))), change)) if change else 0
+        if self.max_grains and n_grains + step > self.max_grains:
+            step = self.max_grains - n_grains
+        return step
+
+    def _at_capacity(self, n_grains: int) -> bool:
+        if self.max_grains and n_grains >= self.max_grains:
+            return True
+        if not self.detect_capacity:
+            return False
+        h = self.history[-4:]
+        if len(h) < 4:
+            return False
+        counts = [row[1] for row in h]
+        rates = [row[2] for row in h]
+        return all(b > a for a, b in zip(counts, counts[1:])) and rates[-1] < rates[0]
+
+    def _fall_back(self, n_grains: int) -> int:
+        best_time, best_n, best_q = max(self.history, key=lambda row: row[2])
+        self.capacity_limited = True
+        self.max_grains = int(best_n)
+        log.warning("transport capacity reached: adding grains no longer raises q_s (highest %.3e m2/s "
+                    "with %d grains, target %.3e); the slowest grains are removed down to %d, which is "
+                    "now the largest count allowed", best_q, best_n, self.target, best_n)
+        return int(best_n) - n_grains
 
     def state_dict(self) -> dict:
         return dict(self.__dict__)

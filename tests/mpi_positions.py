@@ -22,8 +22,9 @@ def main(out: str, use_mpi: bool) -> None:
         comm = MPI.COMM_WORLD
     log = Path(out).with_suffix(".log")
     with Liggghts(log, comm=comm) as lmp:
-        lmp.commands(render("common", processors="2 1 1" if comm is not None and comm.Get_size() == 2 else "1 1 1",
-                            length_x=0.04, width=0.02, y_low=-0.001, y_high=0.05, skin=0.001,
+        lmp.commands(render("engine", processors="2 1 1" if comm is not None and comm.Get_size() == 2 else "1 1 1"))
+        lmp.commands(render("box", length_x=0.04, width=0.02, y_low=-0.001, y_high=0.05))
+        lmp.commands(render("common", skin=0.001,
                             youngs_modulus=5e6, poisson_ratio=0.25, restitution=0.8, friction=0.4,
                             dem_timestep=2e-5, y_wall=0.0, thermo_every=1000))
         # a lattice of 4 x 3 x 2 grains with a deterministic velocity pattern

@@ -1,0 +1,408 @@
+"""``bedload bench``: what the coupling costs over LIGGGHTS alone, and how it scales.
+
+Measured, for one case (the built-in ``default``, flume condition S1, unless told):
+
+- **DEM alone**: the same engine, grains and time step, the drag hook holding a constant
+  drag (the last one the coupler wrote), advanced with ``run N pre no post no`` per
+  interval and nothing else;
+- **coupled**: ``Coupler.step`` per interval, plus what ``bedload run`` does every interval
+  (``ParticleStatistics.record``) and on its output schedule (a ``RunFile`` profile record
+  every ``output.profile_every``, a particle snapshot every ``output.snapshot_every``).
+
+The two are measured on the same instance in alternating blocks of intervals, so a
+change of the machine's load during the measurement falls on both alike. Reported:
+grain-steps per second (grains = every atom LIGGGHTS holds, the frozen bed included,
+since the engine pays for those too; the mobile count is given alongside), the ratio
+coupled / DEM-alone of the wall time per grain-step, and the split of the coupled wall
+time between DEM, exchange, fluid, statistics and output (``Coupler.timings`` and timers
+around the statistics and output calls).
+
+Scaling: the cost per grain-step of coupled and DEM-alone runs on erodible beds of about
+1 000, 10 000 and 50 000 grains (collision model, three layers on the frozen layer, the
+domain enlarged to hold the grains), and the speed-up of ``ranks`` MPI ranks over one on
+a 20 000-grain bed. Each point runs in its own process (``python -m coupling.bench
+worker SPEC``, under ``mpirun`` for the parallel one), so that its peak resident memory
+(``getrusage``, ``ru_maxrss``) is its own. The machine's state (cores, load average
+before and after) goes with the figures: the benchmark shares the machine.
+
+The erodible-bed points use the reference drag law, not the Di Felice law of the
+built-in erodible cases: with the Di Felice voidage factor (up to 0.3^-3.7 ~ 86 in the
+deposit) the explicit drag, held over a 1 ms interval, is unstable for grains inside
+the deposit and the DEM blows up within a few intervals (seen with E1 on this code). The
+cost of a step does not depend on the drag law.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time as wallclock
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
+FROZEN_PER_AREA = 0.975  # frozen grains per d^2 of bed area left by the bed builder (measured)
+BUILD_YIELD = 0.88  # grains built / grains predicted from the nominal counts (measured, 1e3-5e4 grains)
+DEPOSIT_LAYERS = 3
+SCALING_GRAINS = (1_000, 10_000, 50_000)
+RANKS_GRAINS = 23_000  # comfortably above 20 000 after the builder's yield
+
+# simulated time of each measurement [s] and the settling time of the erodible beds [s]
+FULL = {"default_time": 0.5, "scaling_time": 0.1, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 4}
+QUICK = {"default_time": 0.02, "scaling_time": 0.01, "ranks_time": 0.01, "settle_time": 0.01, "blocks": 2}
+QUICK_SCALING_GRAINS = (300, 600)
+QUICK_RANKS_GRAINS = 600
+
+TARGETS = {"coupled_over_dem_default": 1.3, "coupled_over_dem_10k": 1.1, "scaling_flatness": 1.3,
+           "ranks_speedup": 1.6, "s1_20s_wall": 300.0, "peak_memory_mib_50k": 2048.0}
+
+
+# -- cases ----------------------------------------------------------------------------------
+def erodible_case(grains: int, settle_time: float, seed: int = 1):
+    """An erodible-bed collision-model case holding about ``grains`` grains in all.
+
+    E1's flow (i_b = 0.01, h = 0.04 m) over three deposited layers of 5 mm grains on the
+    frozen layer; the bed area is chosen for the grain count (about 3.4 grains per d^2).
+    """
+    from .case import Case
+
+    d = 0.005
+    per_area = BUILD_YIELD * (FROZEN_PER_AREA + DEPOSIT_LAYERS * 0.85 * HEX_MONOLAYER) / d ** 2
+    area = grains / per_area
+    width = min(max(math.sqrt(area / 4.0), 0.03), 0.15)
+    length = max(area / width, 4 * d)
+    return Case().replace(
+        name=f"erodible-{grains}",
+        flow={"slope": 0.01, "depth": 0.04},
+        domain={"length_x": round(length, 6), "width": round(width, 6)},
+        particles={"diameter": d, "model": "collision", "drag_law": "reference"},
+        bed={"kind": "erodible", "erodible_layers": DEPOSIT_LAYERS, "settle_time": settle_time},
+        supply={"q_s": 0.0},
+        run={"seed": seed})
+
+
+def quick_case():
+    """The tiny configuration of ``--quick``: the default case on a 4 cm x 3 cm bed."""
+    from .cli import resolve_case
+
+    return resolve_case("default").replace(name="default-quick", domain={"length_x": 0.04, "width": 0.03},
+                                           bed={"settle_time": 0.02})
+
+
+# -- one measurement (in this process) ------------------------------------------------------
+def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | None = None) -> dict:
+    """DEM-alone and coupled cost of ``case`` over ``sim_time`` simulated seconds of each.
+
+    Collective under MPI (every rank calls it; the figures are rank 0's, the wall time
+    of a block being the same on all ranks after the barriers).
+    """
+    from .coupler import Coupler
+    from .liggghts import Liggghts
+    from .output import RunFile
+    from .statistics import ParticleStatistics
+    from .supply import initial_grain_count
+
+    rank = 0 if comm is None else comm.Get_rank()
+    clock = wallclock.perf_counter
+    own_dir = workdir is None
+    workdir = Path(tempfile.mkdtemp(prefix="bedload-bench-")) if own_dir else Path(workdir)
+    try:
+        t_build = clock()
+        with Liggghts(workdir / f"liggghts.{rank}.log", comm=comm, journal=workdir / f"journal.{rank}.in") as lmp:
+            c = Coupler(case, lmp)
+            d = case.particles.diameter
+            if case.bed.kind == "fixed":
+                U_c = 0.5 * (c.flow.state.U + np.roll(c.flow.state.U, -1, axis=1))
+                n0 = case.supply.initial_grains or initial_grain_count(
+                    case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
+                    0.6 * float(np.mean(U_c)))
+                c.add_grains(n0)
+            stats = ParticleStatistics(depth=case.flow.depth, y_low=c.grid.y_bottom - 0.5 * d, bin_width=d / 4.0,
+                                       area=case.domain.length_x * case.domain.width,
+                                       grain_volume=case.particles.volume,
+                                       near_bed=c.bed_facts.crest_level - c.dem.y_origin + 0.75 * d)
+            out = RunFile(workdir / "run.h5") if rank == 0 else None
+            build_wall = clock() - t_build
+            for _ in range(5):  # setup run, drag in the hook, grains under way
+                c.step()
+            natoms = lmp.natoms
+            n_mobile = c.dem.mobile_count()
+            steps = c.n_steps
+            per_block = max(1, int(round(sim_time / c.interval / blocks)))
+            profile_every = max(1, int(round(case.output.profile_every / c.interval)))
+            snapshot_every = max(1, int(round(case.output.snapshot_every / c.interval)))
+            for key in c.timings:
+                c.timings[key] = 0.0
+            dem_wall = coupled_wall = stats_wall = output_wall = 0.0
+            snapshots = 0
+            for _ in range(blocks):
+                _barrier(comm)
+                t0 = clock()
+                for _ in range(per_block):
+                    c.dem.run(steps)
+                _barrier(comm)
+                dem_wall += clock() - t0
+                # the fluid stood still meanwhile: move the coupler's time origin of the DEM
+                c._dem_time0 += per_block * steps * case.dem.timestep
+                t0 = clock()
+                for _ in range(per_block):
+                    c.step()
+                    ts = clock()
+                    s = c.sample
+                    q = float(c.allreduce(np.array([stats.transport_rate(s.u)]))[0])
+                    stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
+                                 comm=comm)
+                    to = clock()
+                    stats_wall += to - ts
+                    if c.intervals % profile_every == 0:
+                        _record_profile(c, out, q)
+                    if c.intervals % snapshot_every == 0:
+                        _snapshot(c, out, snapshots, comm)
+                        snapshots += 1
+                    output_wall += clock() - to
+                _barrier(comm)
+                coupled_wall += clock() - t0
+            if out is not None:
+                out.close()
+            intervals = blocks * per_block
+            grain_steps = natoms * steps * intervals
+            timings = dict(c.timings)
+        split = {"dem": timings["dem"], "exchange": timings["exchange"], "fluid": timings["fluid"],
+                 "statistics": stats_wall, "output": output_wall}
+        accounted = sum(split.values())
+        split["other"] = max(coupled_wall - accounted, 0.0)
+        return {
+            "case": case.name, "model": case.particles.model, "bed": case.bed.kind,
+            "grains": int(natoms), "mobile_grains": int(n_mobile),
+            "ranks": 1 if comm is None else comm.Get_size(),
+            "dem_steps_per_interval": steps, "intervals": intervals, "sim_time": intervals * c.interval,
+            "build_wall_s": build_wall,
+            "dem_wall_s": dem_wall, "coupled_wall_s": coupled_wall,
+            "dem_grain_steps_per_s": grain_steps / dem_wall,
+            "coupled_grain_steps_per_s": grain_steps / coupled_wall,
+            "dem_mobile_grain_steps_per_s": n_mobile * steps * intervals / dem_wall,
+            "coupled_over_dem": coupled_wall / dem_wall,
+            "dem_us_per_grain_step": 1e6 * dem_wall / grain_steps,
+            "coupled_us_per_grain_step": 1e6 * coupled_wall / grain_steps,
+            "coupled_wall_per_sim_s": coupled_wall / (intervals * c.interval),
+            "time_split_s": split,
+            "time_split": {k: v / coupled_wall for k, v in split.items()},
+            "peak_memory_mib": peak_memory_mib(),
+            "load_average": list(os.getloadavg()),
+        }
+    finally:
+        if own_dir and rank == 0:
+            shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _barrier(comm) -> None:
+    if comm is not None:
+        comm.Barrier()
+
+
+def _record_profile(c, out, q: float) -> None:
+    """The profile record ``bedload run`` writes (fluid profiles, x-averaged), rank 0 only."""
+    if out is None:
+        return
+    st = c.flow.state
+    fields = c.fluid_fields()
+    out.append("profiles", {"time": c.time, "U": fields["U"].mean(axis=1), "V": fields["V"].mean(axis=1),
+                            "k": st.k.mean(axis=1), "eps": st.eps.mean(axis=1),
+                            "nu_t": fields["nu_t"].mean(axis=1),
+                            "reynolds_stress": (fields["nu_t"] * fields["dUdy"]).mean(axis=1),
+                            "C": c.sources.C.mean(axis=1), "F_x": c.sources.F_x.mean(axis=1),
+                            "S_k": c.sources.S_k.mean(axis=1), "q_s": q})
+
+
+def _snapshot(c, out, index: int, comm) -> None:
+    s = c.sample
+    arrays = {k: getattr(s, k) for k in ("ids", "x", "y", "z", "u", "v", "w")}
+    if comm is not None:
+        parts = {k: comm.gather(v, root=0) for k, v in arrays.items()}
+        arrays = {k: np.concatenate(v) for k, v in parts.items()} if comm.Get_rank() == 0 else None
+    if out is not None:
+        out.write_particles(index, c.time, arrays)
+
+
+def peak_memory_mib() -> float:
+    """Peak resident memory of this process [MiB] (``ru_maxrss`` is in KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# -- workers (separate processes) -----------------------------------------------------------
+def _case_from_spec(spec: dict):
+    if spec["kind"] == "erodible":
+        return erodible_case(int(spec["grains"]), float(spec["settle_time"]))
+    if spec["kind"] == "quick":
+        return quick_case()
+    from .cli import resolve_case
+    return resolve_case(spec["case"])
+
+
+def worker_main(argv: list[str]) -> int:
+    """``python -m coupling.bench worker SPEC_JSON``: one measurement; rank 0 prints its JSON."""
+    spec = json.loads(argv[0])
+    from .cli import _mpi_comm
+
+    comm = _mpi_comm()
+    logging.basicConfig(level=logging.WARNING)
+    result = measure(_case_from_spec(spec), float(spec["sim_time"]), int(spec["blocks"]), comm=comm)
+    if comm is not None:
+        from mpi4py import MPI
+        result["peak_memory_mib_ranks"] = comm.gather(result["peak_memory_mib"], root=0)
+        result["peak_memory_mib"] = comm.allreduce(result["peak_memory_mib"], op=MPI.SUM)
+    if comm is None or comm.Get_rank() == 0:
+        sys.stdout.write(json.dumps(result) + "\n")
+        sys.stdout.flush()
+    return 0
+
+
+def run_worker(spec: dict, ranks: int = 1, timeout: float = 1800.0) -> dict:
+    """Run one measurement in a child process (under ``mpirun -np ranks`` when ranks > 1)."""
+    from .doctor import mpi_env
+
+    cmd = [sys.executable, "-m", "coupling.bench", "worker", json.dumps(spec)]
+    env = mpi_env()
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    if ranks > 1:
+        mpirun = shutil.which("mpirun")
+        if mpirun is None:
+            raise RuntimeError("the ranks speed-up needs mpirun (apt-get install openmpi-bin) and mpi4py")
+        env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+        cmd = [mpirun, "-np", str(ranks)] + cmd
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=root)
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("{")]
+    if done.returncode != 0 or not lines:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"benchmark worker {spec} on {ranks} rank(s) failed (exit {done.returncode}): "
+                           + " | ".join(tail))
+    return json.loads(lines[-1])
+
+
+# -- the benchmark --------------------------------------------------------------------------
+def machine_state() -> dict:
+    return {"nproc": os.cpu_count(), "load_average": [round(x, 2) for x in os.getloadavg()],
+            "python": sys.version.split()[0]}
+
+
+def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -> dict:
+    """Run the benchmark; returns its figures as one JSON-ready dict.
+
+    ``quick`` is a tiny configuration (a few seconds) that exercises every part.
+    """
+    plan = QUICK if quick else FULL
+    t0 = wallclock.monotonic()
+    machine = machine_state()
+    # (a) + (b) on the case itself
+    if quick:
+        main_spec = {"kind": "quick", "sim_time": plan["default_time"], "blocks": plan["blocks"]}
+    else:
+        main_spec = {"kind": "builtin", "case": case_name, "sim_time": plan["default_time"],
+                     "blocks": plan["blocks"]}
+    log.info("bench: %s", main_spec)
+    main = run_worker(main_spec)
+    # scaling with the grain count
+    scaling = []
+    for n in (QUICK_SCALING_GRAINS if quick else SCALING_GRAINS):
+        spec = {"kind": "erodible", "grains": n, "settle_time": plan["settle_time"],
+                "sim_time": plan["scaling_time"], "blocks": plan["blocks"]}
+        log.info("bench: %s", spec)
+        r = run_worker(spec)
+        scaling.append({k: r[k] for k in ("grains", "mobile_grains", "dem_us_per_grain_step",
+                                          "coupled_us_per_grain_step", "coupled_over_dem", "dem_grain_steps_per_s",
+                                          "coupled_grain_steps_per_s", "time_split", "peak_memory_mib",
+                                          "build_wall_s", "sim_time", "load_average")})
+    # ranks over one
+    n_ranks = QUICK_RANKS_GRAINS if quick else RANKS_GRAINS
+    spec = {"kind": "erodible", "grains": n_ranks, "settle_time": plan["settle_time"],
+            "sim_time": plan["ranks_time"], "blocks": plan["blocks"]}
+    serial = run_worker(spec, ranks=1)
+    parallel = run_worker(spec, ranks=ranks) if ranks > 1 else serial
+    ranks_result = {
+        "ranks": ranks, "grains": serial["grains"],
+        "coupled_speedup": parallel["coupled_grain_steps_per_s"] / serial["coupled_grain_steps_per_s"],
+        "dem_speedup": parallel["dem_grain_steps_per_s"] / serial["dem_grain_steps_per_s"],
+        "serial_coupled_grain_steps_per_s": serial["coupled_grain_steps_per_s"],
+        "parallel_coupled_grain_steps_per_s": parallel["coupled_grain_steps_per_s"],
+        "parallel_time_split": parallel["time_split"],
+        "parallel_coupled_over_dem": parallel["coupled_over_dem"],
+    }
+    costs = [p["coupled_us_per_grain_step"] for p in scaling]
+    biggest = max(scaling, key=lambda p: p["grains"])
+    at_10k = [p for p in scaling if p["grains"] >= 10_000]
+    # S1 for 20 s measured: the default case is S1's flume condition; spin-up up to 5 s more
+    s1_estimate = main["coupled_wall_per_sim_s"] * (20.0 + 5.0) if case_name == "default" and not quick else None
+    machine["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
+    result = {
+        "case": main["case"],
+        "quick": quick,
+        "grains": main["grains"],
+        "mobile_grains": main["mobile_grains"],
+        "dem_grain_steps_per_s": main["dem_grain_steps_per_s"],
+        "coupled_grain_steps_per_s": main["coupled_grain_steps_per_s"],
+        "coupled_over_dem": main["coupled_over_dem"],
+        "time_split": main["time_split"],
+        "time_split_s": main["time_split_s"],
+        "coupled_wall_per_sim_s": main["coupled_wall_per_sim_s"],
+        "s1_20s_wall_estimate_s": s1_estimate,
+        "scaling": scaling,
+        "scaling_flatness": max(costs) / min(costs),
+        "coupled_over_dem_at_10k": max(p["coupled_over_dem"] for p in at_10k) if at_10k else None,
+        "ranks_speedup": ranks_result["coupled_speedup"],
+        "ranks": ranks_result,
+        "peak_memory_mib": biggest["peak_memory_mib"],
+        "peak_memory_grains": biggest["grains"],
+        "targets": TARGETS,
+        "machine": machine,
+        "bench_wall_s": round(wallclock.monotonic() - t0, 1),
+    }
+    return result
+
+
+def format_bench(r: dict) -> str:
+    """A plain-text table of the figures of ``run_bench``."""
+    def pct(x):
+        return f"{100 * x:5.1f} %"
+    m = r["machine"]
+    lines = [f"bedload bench{' (quick)' if r['quick'] else ''}: case {r['case']}, {r['grains']} grains "
+             f"({r['mobile_grains']} mobile)",
+             f"  machine: {m['nproc']} cores, load average {m['load_average']} before, "
+             f"{m['load_average_after']} after",
+             f"  DEM alone      {r['dem_grain_steps_per_s'] / 1e6:8.3f} M grain-steps/s",
+             f"  coupled        {r['coupled_grain_steps_per_s'] / 1e6:8.3f} M grain-steps/s",
+             f"  coupled / DEM  {r['coupled_over_dem']:8.3f}   (target <= {r['targets']['coupled_over_dem_default']})",
+             "  coupled wall time: " + ", ".join(f"{k} {pct(v)}" for k, v in r["time_split"].items())]
+    if r["s1_20s_wall_estimate_s"] is not None:
+        lines.append(f"  S1, 20 s measured + 5 s spin-up: about {r['s1_20s_wall_estimate_s']:.0f} s wall "
+                     f"(target <= {r['targets']['s1_20s_wall']:.0f} s)")
+    lines.append("  scaling (erodible bed, collision model):")
+    lines.append(f"    {'grains':>8}{'DEM us/gs':>11}{'coupled us/gs':>15}{'coupled/DEM':>13}{'memory MiB':>12}")
+    for p in r["scaling"]:
+        lines.append(f"    {p['grains']:>8d}{p['dem_us_per_grain_step']:>11.3f}{p['coupled_us_per_grain_step']:>15.3f}"
+                     f"{p['coupled_over_dem']:>13.3f}{p['peak_memory_mib']:>12.0f}")
+    lines.append(f"    cost per grain-step max/min {r['scaling_flatness']:.3f} "
+                 f"(target <= {r['targets']['scaling_flatness']})")
+    rk = r["ranks"]
+    lines.append(f"  {rk['ranks']} ranks over 1 on {rk['grains']} grains: coupled x{rk['coupled_speedup']:.2f}, "
+                 f"DEM alone x{rk['dem_speedup']:.2f} (target >= {r['targets']['ranks_speedup']})")
+    lines.append(f"  peak memory at {r['peak_memory_grains']} grains: {r['peak_memory_mib']:.0f} MiB")
+    lines.append(f"  benchmark wall time {r['bench_wall_s']:.0f} s")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 3 and sys.argv[1] == "worker":
+        sys.exit(worker_main(sys.argv[2:]))
+    print("usage: python -m coupling.bench worker SPEC_JSON  (the benchmark itself: bedload bench)", file=sys.stderr)
+    sys.exit(2)

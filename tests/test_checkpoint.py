@@ -1,0 +1,162 @@
+"""Checkpoint and resume on the real LIGGGHTS (issue 7).
+
+A short run (0.5 s spin-up + 1.5 s measured, 60 saltating grains on a 10 cm x 3 cm bed)
+is run straight; then again in a subprocess stopped by SIGTERM after about 1 s of
+simulated time and resumed with ``bedload run --resume``: every number of the summary
+and every row of run.h5 must be identical (serial resume is bit-exact, see
+``coupling.checkpoint``). A run killed with SIGKILL must leave a readable run.h5 and a
+resumable directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CASE = """
+name = "ckpt"
+[domain]
+length_x = 0.1
+width = 0.03
+[particles]
+model = "saltation"
+[supply]
+initial_grains = 60
+control = false
+max_spinup = 0.5
+min_spinup = 0.0
+[run]
+sim_time = 1.5
+[output]
+profile_every = 0.05
+snapshot_every = 0.5
+checkpoint_every = 0.5
+"""
+
+
+def bedload(*args, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", *args, "--no-progress", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kw)
+
+
+def finish(proc, timeout=300):
+    out, err = proc.communicate(timeout=timeout)
+    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
+    return proc.returncode, summary, err
+
+
+def wait_for_log(run_dir: Path, text: str, proc, timeout=120.0) -> None:
+    deadline = time.monotonic() + timeout
+    log = run_dir / "run.log"
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text():
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} did not appear in {log}")
+
+
+def numbers(summary: dict, prefix: str = "") -> dict:
+    """Every numeric leaf of a summary, with dotted keys (wall_time left out)."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(numbers(value, prefix + key + "."))
+        elif key != "wall_time" and (value is None or isinstance(value, (int, float))):
+            out[prefix + key] = value
+    return out
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    """The uninterrupted run: (case file, run directory, summary)."""
+    tmp = tmp_path_factory.mktemp("checkpoint")
+    case = tmp / "ckpt.toml"
+    case.write_text(CASE)
+    code, summary, err = finish(bedload(str(case), "--out", str(tmp / "straight")))
+    assert code == 0, err
+    return case, tmp / "straight", summary
+
+
+def test_sigterm_then_resume_reproduces_the_uninterrupted_run_exactly(straight, tmp_path):
+    case, straight_dir, expected = straight
+    run_dir = tmp_path / "interrupted"
+    proc = bedload(str(case), "--out", str(run_dir))
+    wait_for_log(run_dir, "checkpoint at t = 1.000000 s", proc)
+    proc.send_signal(signal.SIGTERM)
+    code, summary, err = finish(proc)
+    assert code == 3, err
+    assert summary["stop_reason"] == "interrupted by SIGTERM"
+    assert f"bedload run --resume {run_dir}" in err
+    assert 1.0 < summary["spinup_time"] + summary["sim_time"] < 2.0
+
+    # a resumed run needs no --force and refuses options that would change the run
+    code, _, err = finish(bedload("--resume", str(run_dir), "--sim-time", "3"))
+    assert code == 2 and "--sim-time" in err
+    code, resumed, err = finish(bedload("--resume", str(run_dir)))
+    assert code == 0, err
+
+    got, want = numbers(resumed), numbers(expected)
+    assert got.keys() == want.keys()
+    assert {k: v for k, v in got.items() if v != want[k]} == {}
+    with h5py.File(straight_dir / "run.h5", "r") as a, h5py.File(run_dir / "run.h5", "r") as b:
+        for group in ("profiles", "snapshots/fluid", "statistics"):
+            for name, ds in a[group].items():
+                assert np.array_equal(ds[()], b[group][name][()], equal_nan=True), f"/{group}/{name}"
+        assert sorted(a["snapshots/particles"]) == sorted(b["snapshots/particles"])
+        for name in a["snapshots/particles"]:
+            for key in ("ids", "x", "y", "u", "v"):
+                assert np.array_equal(a["snapshots/particles"][name][key][()],
+                                      b["snapshots/particles"][name][key][()])
+        assert b.attrs["resumed"] == 1
+
+    # a complete run is not resumed again
+    code, _, err = finish(bedload("--resume", str(run_dir)))
+    assert code == 2 and "complete" in err
+
+
+def test_sigkill_leaves_a_readable_file_and_a_resumable_directory(straight, tmp_path):
+    case, _, expected = straight
+    run_dir = tmp_path / "killed"
+    proc = bedload(str(case), "--out", str(run_dir))
+    wait_for_log(run_dir, "checkpoint at t = 1.000000 s", proc)
+    time.sleep(0.7)  # mid-interval, somewhere after the checkpoint
+    proc.kill()
+    proc.communicate()
+    assert proc.returncode == -signal.SIGKILL
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        times = f["profiles/time"][()]
+        assert len(times) >= 20 and np.all(np.diff(times) > 0)
+        assert "case" in f.attrs
+    assert not (run_dir / "checkpoint" / "state.pkl.tmp").exists() or (run_dir / "checkpoint" / "state.pkl").exists()
+
+    # the directory is not overwritten without --force, and resumes without it
+    code, _, err = finish(bedload(str(case), "--out", str(run_dir)))
+    assert code == 2 and "--force" in err
+    code, resumed, err = finish(bedload("--resume", str(run_dir)))
+    assert code == 0, err
+    assert resumed["stop_reason"] == "stop_time"
+    # resumed from the checkpoint at t >= 1 s: the same run, bit for bit
+    got, want = numbers(resumed), numbers(expected)
+    assert {k: v for k, v in got.items() if v != want[k]} == {}
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        assert np.allclose(np.diff(f["profiles/time"][()]), 0.05)
+
+
+def test_resume_needs_a_checkpoint(tmp_path):
+    (tmp_path / "empty").mkdir()
+    code, _, err = finish(bedload("--resume", str(tmp_path / "empty")))
+    assert code == 2 and "no checkpoint" in err

@@ -1,0 +1,80 @@
+"""The command line: clearwater, cases, doctor, verify (JSON interfaces)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bedload(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "coupling.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_clearwater_json_is_one_object_with_the_documented_keys():
+    proc = bedload("clearwater", "--slope", "0.03", "--depth", "0.0385", "--json")
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1
+    data = json.loads(lines[0])
+    assert {"u_star", "U_mean", "profile"} <= set(data)
+    assert set(data["profile"]) >= {"y", "U", "k", "eps", "nu_t", "reynolds_stress"}
+    n = len(data["profile"]["y"])
+    assert n == 32 and all(len(data["profile"][k]) == n for k in data["profile"])
+    assert data["u_star"] == pytest.approx(math.sqrt(9.81 * 0.0385 * 0.03), rel=1e-3)
+    # the profile is x-averaged, increasing upward
+    U = data["profile"]["U"]
+    assert all(b > a for a, b in zip(U, U[1:]))
+
+
+def test_clearwater_bad_input_is_exit_2():
+    proc = bedload("clearwater", "--slope", "-0.03", "--depth", "0.0385", check=False)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "slope" in proc.stderr
+
+
+def test_cases_lists_the_flume_conditions():
+    data = json.loads(bedload("cases", "--json").stdout)
+    by_name = {row["case"]: row for row in data}
+    assert {"S1", "S2", "S3", "H1", "H2", "H3", "default", "E1", "E2", "E3", "E4"} <= set(by_name)
+    assert by_name["H3"]["slope"] == 0.05 and by_name["H3"]["depth"] == 0.0504
+    assert by_name["S1"]["q_s"] == pytest.approx(5.21e-4)
+    assert by_name["default"]["model"] == "saltation"
+    assert all(by_name[f"E{i}"]["bed"] == "erodible" for i in range(1, 5))
+
+
+def test_doctor_reports_the_engine():
+    data = json.loads(bedload("doctor", "--json").stdout)
+    assert data["usable"] is True
+    assert "3.8.0" in data["liggghts"]["version"]
+    assert data["packages"]["numpy"]
+
+
+def test_doctor_fails_with_advice_when_the_library_is_missing(tmp_path):
+    import os
+
+    env = dict(os.environ, LIGGGHTS_LIBRARY=str(tmp_path / "nothing.so"))
+    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "doctor"], capture_output=True, text=True,
+                          cwd=ROOT, env=env)
+    assert proc.returncode == 1
+    assert "apt-get install liggghts" in proc.stdout
+
+
+def test_verify_json_lists_every_check_and_they_pass():
+    proc = bedload("verify", "--json", "--only", "free_fall", "volume_projection", "fluctuation_stress",
+                   "settling_velocity")
+    checks = json.loads(proc.stdout.strip().splitlines()[-1])
+    names = {c["name"] for c in checks}
+    assert {"free_fall", "volume_projection", "fluctuation_stress", "settling_velocity"} <= names
+    for c in checks:
+        assert set(c) >= {"name", "measured", "expected", "tolerance", "passed"}
+        assert c["passed"], c
