@@ -113,6 +113,9 @@ class CouplingConfig:
         ``still`` (water at rest, one-way: settling checks).
     x_average_sources : bool
         Average the particle sources along x before they reach the fluid.
+    drag_integration : str
+        ``implicit`` (the drag held over an interval is implicit in the grain velocity,
+        stable in a dense deposit; ``coupling.coupler.implicit_drag``) or ``explicit``.
     """
 
     interval: float = 1.0e-3
@@ -120,9 +123,12 @@ class CouplingConfig:
     two_way: bool = True
     flow: str = "kepsilon"
     x_average_sources: bool = True
+    drag_integration: str = "implicit"
 
     def __post_init__(self) -> None:
         check_types(self, "coupling")
+        check("coupling", "drag_integration", self.drag_integration,
+              self.drag_integration in ("implicit", "explicit"), "must be one of implicit, explicit")
         check("coupling", "interval", self.interval, 1e-6 <= self.interval <= 0.1, "must be in [1e-6, 0.1] s")
         check("coupling", "source_window", self.source_window, 0 <= self.source_window <= 100,
               "must be in [0, 100] s")
@@ -158,8 +164,8 @@ class SupplyConfig:
     q_s: float = 5.21e-4
     tolerance: float = 0.1
     control_window: float = 0.5
-    min_spinup: float = 3.0
-    max_spinup: float = 10.0
+    min_spinup: float = 4.0
+    max_spinup: float = 12.0
     initial_grains: int = 0
     control: bool = True
     max_grains: int = 0

@@ -96,13 +96,91 @@ def _mpi_comm():
     return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
 
 
+SUPERVISED = "BEDLOAD_SUPERVISED"
+EXIT_ENGINE = 4
+
+
+def _under_mpirun() -> bool:
+    return any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"))
+
+
+def _set_parent_death_signal() -> None:
+    """In the child: die with the supervisor (Linux prctl PR_SET_PDEATHSIG = SIGKILL)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
+    """Run ``command`` (the run itself) in a child process and report an engine failure.
+
+    A LIGGGHTS ERROR ends the process that holds the engine (no exception reaches Python),
+    so the run happens in a child: when it dies without a summary, this process names the
+    ERROR line of the engine's log and the last command of the journal. SIGINT and SIGTERM
+    are passed on (once) to the child, which checkpoints and stops; the child dies with its
+    supervisor.
+    """
+    import signal
+
+    child_env = dict(env or os.environ)
+    child_env[SUPERVISED] = "1"
+    proc = subprocess.Popen(command, env=child_env, process_group=0, preexec_fn=_set_parent_death_signal)
+
+    def forward(signum, frame):
+        try:
+            proc.send_signal(signum)
+        except ProcessLookupError:
+            pass
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        code = proc.wait()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if code in (0, EXIT_USAGE, EXIT_STOPPED, 130):
+        return code
+    print(f"bedload: error: {engine_failure(out, code)}", file=sys.stderr)
+    return EXIT_ENGINE
+
+
+def engine_failure(out: Path, code: int) -> str:
+    """What the run directory tells of a run that died (engine ERROR line, last command)."""
+    from .liggghts import last_error_in
+
+    error = None
+    for name in ("liggghts.log", "liggghts.log.screen"):
+        error = error or last_error_in(out / name)
+    last = None
+    journal = out / "journal.in"
+    if journal.is_file():
+        lines = [line for line in journal.read_text(errors="replace").splitlines() if line.strip()]
+        last = lines[-1] if lines else None
+    how = f"exit code {code}" if code >= 0 else f"signal {-code}"
+    if error:
+        message = f"the DEM engine stopped the run ({how}): {error}"
+    else:
+        message = (f"the run died ({how}) without an engine message (an error raised on one rank is "
+                   "written nowhere, or the process was killed)")
+    if last:
+        message += f"; last LIGGGHTS command: {last!r}"
+    return message + f". Logs: {out}/liggghts.log, {out}/run.log"
+
+
 def cmd_run(args) -> int:
-    if args.ranks and args.ranks > 1 and not os.environ.get("OMPI_COMM_WORLD_SIZE"):
-        return _launch_mpi(args.ranks)
+    if args.ranks and args.ranks > 1 and not _under_mpirun():
+        return _launch_mpi(args.ranks, args)
     from .case import ConfigError
     from .run import Run, RunDirectoryExists
 
+    supervise_here = not os.environ.get(SUPERVISED) and not _under_mpirun()
     if args.resume:
+        if supervise_here:
+            return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], Path(args.resume))
         return _resume_run(args)
     try:
         case = resolve_case(args.case)
@@ -118,6 +196,10 @@ def cmd_run(args) -> int:
     except ConfigError as exc:
         raise UserError(str(exc)) from None
     out = Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
+    if supervise_here:
+        if out.exists() and any(out.iterdir()) and not args.force:
+            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+        return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], out)
     comm = _mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     if rank == 0:
@@ -207,7 +289,7 @@ def _format_summary(s: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
-def _launch_mpi(ranks: int) -> int:
+def _launch_mpi(ranks: int, args) -> int:
     import shutil
 
     mpirun = shutil.which("mpirun")
@@ -224,9 +306,23 @@ def _launch_mpi(ranks: int) -> int:
         if a.startswith("--ranks="):
             continue
         cleaned.append(a)
+    from .case import ConfigError
     from .doctor import mpi_env
+
     cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "coupling.cli"] + cleaned
-    return subprocess.call(cmd, env=mpi_env())
+    if args.resume:
+        out = Path(args.resume)
+    else:
+        try:
+            case = resolve_case(args.case)
+            if args.model:
+                case = case.replace(particles={"model": args.model})
+        except ConfigError as exc:
+            raise UserError(str(exc)) from None
+        out = Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
+        if out.exists() and any(out.iterdir()) and not args.force:
+            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+    return supervise(cmd, out, env=mpi_env())
 
 
 def _log_to(path: Path | None, quiet: bool) -> None:

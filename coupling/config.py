@@ -176,14 +176,24 @@ class DemConfig:
         Neighbour-list skin, in diameters.
     thermo_every : int
         LIGGGHTS thermo output interval [steps].
+    extra_commands : tuple of str
+        LIGGGHTS commands executed after the model is set up (dumps, computes of your
+        own, ...). They reach the engine as given: an engine error in one of them ends
+        the run with the ERROR line and the command named.
     """
 
     timestep: float = 2.0e-5
     skin: float = 0.2
     thermo_every: int = 10000
+    extra_commands: tuple = ()
 
     def __post_init__(self) -> None:
         s = "dem"
+        commands = self.extra_commands
+        check(s, "extra_commands", commands, isinstance(commands, (list, tuple))
+              and all(isinstance(c, str) and "\n" not in c for c in commands),
+              "must be a list of single-line strings")
+        object.__setattr__(self, "extra_commands", tuple(commands))
         check_types(self, s)
         check(s, "timestep", self.timestep, 1e-8 <= self.timestep <= 1e-3, "must be in [1e-8, 1e-3] s")
         check(s, "skin", self.skin, 0.01 <= self.skin <= 2, "must be in [0.01, 2] diameters")

@@ -4,8 +4,9 @@ One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM:
 
 1. read the mobile grains from LIGGGHTS (zero-copy views, fetched anew each interval);
 2. interpolate U, V, k, eps, nu_t, dU/dy to the grains; draw the turbulent fluctuations;
-3. compute the drag F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r, u_r = U + u' - u_p, and write it
-   to the drag hook;
+3. compute the drag F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r, u_r = U + u' - u_p (held over the
+   interval implicitly in the grain velocity: ``implicit_drag``), and write it to the drag
+   hook;
 4. advance LIGGGHTS n_DEM steps;
 5. project to the cells: the impulse each grain received from the drag, the grain volumes
    and the particle turbulence source;
@@ -111,6 +112,35 @@ def velocity_gradient(grid: Grid, U_c: np.ndarray, u_star: np.ndarray | None, ka
     return dUdy
 
 
+def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, other: np.ndarray,
+                  interval: float) -> np.ndarray:
+    """Drag held over an interval, implicit in the grain velocity.
+
+    With the drag linearised about the current relative velocity, F = (m/tau) u_r, and the
+    grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts,
+    the other forces of the last DEM step), the implicit drag is
+
+        F = (F_exp - (dt/tau) G) / (1 + dt/tau),   dt/tau = dt |F_exp| / (m |u_r|).
+
+    It equals the explicit drag when dt << tau (dilute grains: tau ~ 0.1 s), keeps steady
+    states exact (at terminal velocity F_exp = -G gives F = -G), and stays bounded where
+    dt/tau is large (the voidage-corrected drag inside a deposit), where an explicit drag
+    held for an interval overshoots and blows up. The fluid receives exactly minus it.
+
+    Parameters
+    ----------
+    explicit : (n, 3) drag at the current relative velocity [N]
+    u_rel : (n, 3) relative velocity [m/s]
+    mass : (n,) DEM mass of the grains, (sigma + C_M rho) V [kg]
+    other : (n, 3) the other forces on the grains at the last DEM step [N]
+    interval : coupling interval [s]
+    """
+    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
+    magnitude = np.sqrt(np.einsum("ij,ij->i", explicit, explicit))
+    ratio = np.divide(interval * magnitude, mass * speed, out=np.zeros_like(speed), where=speed > 0.0)
+    return (explicit - ratio[:, None] * other) / (1.0 + ratio[:, None])
+
+
 class Coupler:
     """Both phases of one case and the exchange between them.
 
@@ -144,6 +174,12 @@ class Coupler:
             self.flow = FlowModel(self.grid, self.flow_config)
             if bottom == 0.0 and restore is None:
                 self.flow.solve_steady()
+            elif restore is None:
+                # water at rest inside the deposit, the rough-wall log law above its surface:
+                # starting from a log law over the whole domain would blow the deposit away
+                from cfd.loglaw import log_law_state
+
+                self.flow.set_state(log_law_state(self.grid, self.flow_config))
         d = case.dispersion
         dispersion_seed = case.run.seed + 1000003
         if self.comm is not None and self.comm.Get_size() > 1:
@@ -232,6 +268,11 @@ class Coupler:
         u_rel[:, 1] += v_f
         voidage = np.clip(1.0 - at["C"], 0.3, 1.0) if p.drag_law == "di_felice" else None
         force = drag_force(u_rel, p.diameter, rho, nu, p.drag_law, voidage)
+        drag_view = lmp.fix_array("drag")
+        old = drag_view[mobile].copy()
+        if case.coupling.drag_integration == "implicit" and len(ids):
+            force = implicit_drag(force, u_rel, lmp.atom_array("rmass")[mobile],
+                                  lmp.atom_array("f")[mobile] - old, self.interval)
         fluct = np.column_stack([u_f, v_f])
         if case.coupling.two_way and case.dispersion.enabled and len(ids):
             work = particle_turbulence_source(u_mean_rel[:, :2], fluct, p.diameter, rho, nu, p.drag_law,
@@ -239,8 +280,6 @@ class Coupler:
         else:
             work = np.zeros(len(ids))
 
-        drag_view = lmp.fix_array("drag")
-        old = drag_view[mobile].copy()
         dt = case.dem.timestep
         n = self.n_steps
         if self.needs_setup:

@@ -280,6 +280,8 @@ class GranularBed:
         self.lmp.commands(render("integrate"))
         self.lmp.commands(render(f"model_{self.particles.model}"))
         self.lmp.commands(render("contacts"))
+        for line in self.dem.extra_commands:
+            self.lmp.command(line)
 
     def _deposit(self, area: float, steps: int) -> int:
         n = self.deposit_count

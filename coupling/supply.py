@@ -6,8 +6,8 @@ q_1 = q_s/N estimates the count N* = q_target/q_1 that would give the target, an
 controller moves N half-way toward it, by at most 15 % of N per window (at least one
 grain): the flow takes about two seconds to adjust to a new grain load, so the controller
 must be slower than that to avoid overshooting.
-It is converged after two consecutive windows within the tolerance of the target (and
-not before the shortest spin-up); then, or at the longest spin-up, the count is frozen
+It is converged after two consecutive windows within half the tolerance of the target
+(and not before the shortest spin-up); then, or at the longest spin-up, the count is frozen
 for the measured phase.
 
 Transport capacity. With inter-particle collisions more grains do not always carry more
@@ -91,7 +91,9 @@ class SupplyController:
         self.history.append((time, n_grains, q_mean))
         log.info("spin-up t = %.3f s: %d grains, q_s = %.3e m2/s (target %.3e, %+.1f %%)",
                  time, n_grains, q_mean, self.target, 100 * error)
-        if abs(error) <= self.tolerance:
+        # converged within half the tolerance: the flow keeps adjusting slowly after the
+        # count is frozen, and the measured phase must still meet the tolerance
+        if abs(error) <= 0.5 * self.tolerance:
             self._good += 1
             if self._good >= 2 and time >= self.min_time:
                 self.converged = True
@@ -113,7 +115,7 @@ class SupplyController:
             return 0
         if error < -self.tolerance and not self.capacity_limited and self._at_capacity(n_grains):
             return self._fall_back(n_grains)
-        if abs(error) <= 0.5 * self.tolerance:
+        if abs(error) <= 0.25 * self.tolerance:
             return 0
         if n_grains == 0:
             return 1

@@ -245,3 +245,18 @@ def test_fluid_cfl_guard():
     case = Case().replace(grid={"nx": 200}, coupling={"interval": 4e-3}, dem={"timestep": 2e-5})
     with pytest.raises(ConfigError, match="CFL"):
         preflight(case)
+
+
+def test_an_engine_error_reaches_the_user_with_its_error_line_and_command(tmp_path):
+    """A LIGGGHTS ERROR ends the engine's process; the supervising CLI names it."""
+    path = tmp_path / "engine_error.toml"
+    path.write_text('[domain]\nlength_x = 0.05\nwidth = 0.03\n[supply]\ninitial_grains = 5\ncontrol = false\n'
+                    '[run]\nsim_time = 0.1\n[dem]\nextra_commands = ["fix bogus all nonexistent_style"]\n')
+    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "run", str(path), "--out", str(tmp_path / "out"),
+                           "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+                          timeout=120)
+    assert proc.returncode == 4
+    assert "Traceback" not in proc.stderr
+    message = proc.stderr.strip().splitlines()[-1]
+    assert 'ERROR: Invalid fix style: "nonexistent_style"' in message
+    assert "last LIGGGHTS command: 'fix bogus all nonexistent_style'" in message
