@@ -205,6 +205,8 @@ class Coupler:
         self.sources = Sources.zeros(self.grid)
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
         self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
+        self.grains_lost = 0
+        self._expected_mobile: int | None = None
 
     # -- MPI helpers ---------------------------------------------------------------
     def allreduce(self, array: np.ndarray) -> np.ndarray:
@@ -243,6 +245,7 @@ class Coupler:
         rho, nu = case.flow.density, case.flow.viscosity
         types = lmp.atom_array("type")
         mobile = np.flatnonzero(types == MOBILE_TYPE)
+        self._count_lost(len(mobile))
         pos = lmp.atom_array("x")[mobile]
         vel = lmp.atom_array("v")[mobile]
         ids = lmp.atom_array("id")[mobile]
@@ -391,17 +394,32 @@ class Coupler:
         return delivered
 
     # -- grain supply ----------------------------------------------------------------
+    def _count_lost(self, n_local: int) -> None:
+        """Grains that left the domain (LIGGGHTS drops atoms that cross a non-periodic
+        boundary, ``thermo_modify lost ignore``): count them against the expected number."""
+        total = int(self.allreduce(np.array([n_local]))[0]) if self.comm is not None else n_local
+        if self._expected_mobile is not None and total < self._expected_mobile:
+            lost = self._expected_mobile - total
+            self.grains_lost += lost
+            log.warning("%d grain(s) left the domain at t = %.4f s (%d lost so far)", lost, self.time,
+                        self.grains_lost)
+        self._expected_mobile = total
+
     def add_grains(self, n: int, y_range: tuple[float, float] | None = None) -> int:
         """Create ``n`` mobile grains (``y_range`` in DEM coordinates; default just above the bed)."""
         made = self.dem.add_grains(n, y_range=y_range)
         if made:
             self.needs_setup = True
+            if self._expected_mobile is not None:
+                self._expected_mobile += made
         return made
 
     def remove_grains(self, n: int, slowest: bool = False) -> int:
         gone = self.dem.remove_grains(n, slowest=slowest)
         if gone:
             self.needs_setup = True
+            if self._expected_mobile is not None:
+                self._expected_mobile -= gone
         return gone
 
     # -- state for checkpoints ---------------------------------------------------------
@@ -415,7 +433,8 @@ class Coupler:
                 "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state,
                 "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
                 "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
-                "budget": dict(budget) if budget is not None else None}
+                "budget": dict(budget) if budget is not None else None,
+                "grains_lost": self.grains_lost, "expected_mobile": self._expected_mobile}
 
     def load_state_dict(self, state: dict) -> None:
         self.flow.load_state_dict(state["flow"])
@@ -435,3 +454,5 @@ class Coupler:
             self._dem_time0 = float(state["dem_time0"])
             if state["budget"] is not None:
                 self._budget = dict(state["budget"])
+        self.grains_lost = int(state.get("grains_lost", 0))
+        self._expected_mobile = state.get("expected_mobile")

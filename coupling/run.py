@@ -491,6 +491,7 @@ class Run:
             "grain_contacts": float(stats.get("grain_contacts", 0.0)),
             "steady_state": steadiness(q_series, U_means),
             "momentum_exchange_error": float(c.exchange.relative_error),
+            "grains_lost": int(c.grains_lost),
             "wall_time": round(wall, 3),
             "stop_reason": reason,
             "seed": case.run.seed,

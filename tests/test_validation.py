@@ -260,3 +260,47 @@ def test_an_engine_error_reaches_the_user_with_its_error_line_and_command(tmp_pa
     message = proc.stderr.strip().splitlines()[-1]
     assert 'ERROR: Invalid fix style: "nonexistent_style"' in message
     assert "last LIGGGHTS command: 'fix bogus all nonexistent_style'" in message
+
+
+def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
+    """A force of 1 N on every grain (5000 g) makes the grains run away within a few
+    intervals: the run stops with exit code 3, says why, and keeps its checkpoint."""
+    path = tmp_path / "runaway.toml"
+    path.write_text('[domain]\nlength_x = 0.05\nwidth = 0.03\n[supply]\ninitial_grains = 5\ncontrol = false\n'
+                    'max_spinup = 0.2\nmin_spinup = 0.0\n[run]\nsim_time = 0.5\n'
+                    '[dem]\nextra_commands = ["fix kick all addforce 1.0 0.0 0.0"]\n')
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "run", str(path), "--out", str(out), "--no-progress",
+                           "--json"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+                          timeout=300)
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "the DEM blew up" in summary["stop_reason"]
+    assert (out / "checkpoint" / "state.pkl").is_file()
+    import h5py
+
+    with h5py.File(out / "run.h5", "r") as h5:
+        assert h5["profiles/time"].shape[0] >= 1
+
+
+def test_grains_that_leave_the_domain_are_counted(tmp_path):
+    from coupling.coupler import Coupler
+    from coupling.dem import MOBILE_TYPE
+    from coupling.liggghts import Liggghts
+
+    case = Case().replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
+    with Liggghts(tmp_path / "log") as lmp:
+        c = Coupler(case, lmp)
+        c.add_grains(10)
+        c.step()
+        assert c.grains_lost == 0
+        lmp.command("unfix lid")  # no lid: grains thrown upward leave through the top of the box
+        c.needs_setup = True  # a changed fix list needs a setup run
+        mobile = lmp.atom_array("type") == MOBILE_TYPE
+        v = lmp.atom_array("v")
+        v[np.flatnonzero(mobile)[:4], 1] = 8.0
+        for _ in range(40):
+            c.step()
+        assert c.grains_lost == 4
+        assert c.dem.mobile_count() == 6
