@@ -148,8 +148,8 @@ class SupplyConfig:
     control_window : float
         Averaging window of the controller [s].
     min_spinup : float
-        Shortest spin-up [s], for the flow to adjust to the grains (the depth-mean
-        momentum of S1 relaxes over about 2 s).
+        Shortest spin-up [s], for the flow to adjust to the grains (in case S1 the coupled
+        depth-mean velocity settles over 8-10 s).
     max_spinup : float
         Longest spin-up [s]; the grain count is frozen then in any case.
     initial_grains : int
@@ -164,8 +164,8 @@ class SupplyConfig:
     q_s: float = 5.21e-4
     tolerance: float = 0.1
     control_window: float = 0.5
-    min_spinup: float = 4.0
-    max_spinup: float = 12.0
+    min_spinup: float = 10.0
+    max_spinup: float = 20.0
     initial_grains: int = 0
     control: bool = True
     max_grains: int = 0

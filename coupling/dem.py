@@ -37,6 +37,8 @@ MOBILE_TYPE = 2
 HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
 # volume fraction assumed for a freshly poured deposit when sizing it
 POURED_FRACTION = 0.58
+# runs between restarts of the engine log and the journal (each run adds a few lines)
+LOG_ROTATION_RUNS = 2000
 # response time [s] of the viscous damping that stands for the water while a deposit settles
 DEPOSIT_RESPONSE_TIME = 0.05
 
@@ -336,6 +338,9 @@ class GranularBed:
         step: the drag written now acts (steps - 1/2) steps, the previous one 1/2 step.
         """
         self.lmp.command(f"run {int(steps)} pre {'yes' if setup else 'no'} post no")
+        self._runs = getattr(self, "_runs", 0) + 1
+        if self._runs % LOG_ROTATION_RUNS == 0:
+            self.lmp.rotate_logs()
 
     @property
     def time_per_step(self) -> float:

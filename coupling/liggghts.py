@@ -152,8 +152,11 @@ class Liggghts:
     Parameters
     ----------
     log_file : path
-        Where LIGGGHTS writes its log (``-log``); screen output goes to
-        ``<log_file>.screen`` (``-screen none`` crashes LIGGGHTS 3.8).
+        Where LIGGGHTS writes its log (``-log``). ERROR lines of errors raised on all
+        ranks land here; ``rotate_logs`` keeps it short on long runs.
+    screen : bool
+        Also keep the screen output, in ``<log_file>.screen`` (rank 0); otherwise it
+        goes to /dev/null (``-screen none`` crashes LIGGGHTS 3.8).
     comm : mpi4py communicator, optional
         Run domain-decomposed on this communicator; ``None`` opens without MPI.
     journal : path, optional
@@ -164,7 +167,8 @@ class Liggghts:
     """
 
     def __init__(self, log_file: str | os.PathLike = "log.liggghts", comm=None,
-                 journal: str | os.PathLike | None = None, library: str | None = None):
+                 journal: str | os.PathLike | None = None, library: str | None = None,
+                 screen: bool = False):
         self.lib = load_library(library)
         self.log_file = Path(log_file)
         self.screen_file = self.log_file.with_name(self.log_file.name + ".screen")
@@ -172,7 +176,7 @@ class Liggghts:
         rank = 0 if comm is None else comm.Get_rank()
         self.rank = rank
         args = ["liggghts", "-log", str(self.log_file), "-screen",
-                str(self.screen_file) if rank == 0 else "/dev/null", "-echo", "log"]
+                str(self.screen_file) if (rank == 0 and screen) else "/dev/null", "-echo", "log"]
         argv = (ctypes.c_char_p * len(args))(*[a.encode() for a in args])
         handle = ctypes.c_void_p()
         # LIGGGHTS prints style-table warnings to the process's stdout when a second
@@ -180,6 +184,7 @@ class Liggghts:
         with _stdout_to(self.log_file.with_name(self.log_file.name + ".stdout")):
             self._open(args, argv, comm, handle)
         self.handle = handle
+        self.journal_file = Path(journal) if journal else None
         self._journal = open(journal, "a", encoding="utf-8") if (journal and rank == 0) else None
 
     def _open(self, args, argv, comm, handle) -> None:
@@ -222,6 +227,16 @@ class Liggghts:
             self._journal.write(line + "\n")
             self._journal.flush()
         self.lib.lammps_command(self.handle, line.encode())
+
+    def rotate_logs(self) -> None:
+        """Start the engine log and the journal afresh (they grow by a few lines per
+        ``run``); the newest commands and any ERROR line are what they are kept for."""
+        self.command(f"log {self.log_file}")
+        if self._journal:
+            self._journal.close()
+            self._journal = open(self.journal_file, "w", encoding="utf-8")
+            self._journal.write(f"# journal restarted at step {self.timestep}\n")
+            self._journal.flush()
 
     def commands(self, text: str | Iterable[str]) -> None:
         """Execute several commands: a multi-line string or an iterable of lines.

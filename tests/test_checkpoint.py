@@ -160,3 +160,21 @@ def test_resume_needs_a_checkpoint(tmp_path):
     (tmp_path / "empty").mkdir()
     code, _, err = finish(bedload("--resume", str(tmp_path / "empty")))
     assert code == 2 and "no checkpoint" in err
+
+
+def test_ctrl_c_stops_with_a_checkpoint_and_a_readable_file(straight, tmp_path):
+    """SIGINT (Ctrl-C) to the bedload process: the run stops at the next sync point,
+    writes its checkpoint, and run.h5 holds the rows written up to then."""
+    case, _, _ = straight
+    run_dir = tmp_path / "ctrl_c"
+    proc = bedload(str(case), "--out", str(run_dir))
+    wait_for_log(run_dir, "checkpoint at t = 0.500000 s", proc)
+    proc.send_signal(signal.SIGINT)
+    code, summary, err = finish(proc)
+    assert code == 3, err
+    assert summary["stop_reason"] == "interrupted by SIGINT"
+    assert (run_dir / "checkpoint" / "state.pkl").is_file()
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        t = f["profiles/time"][()]
+        assert t.size >= 10 and t[-1] >= 0.5
+        assert json.loads(f.attrs["case"])["name"] == "ckpt"
