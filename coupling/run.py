@@ -339,6 +339,7 @@ class Run:
                 self.controller.frozen = True
                 self.measuring = True
                 self.measure_start = self.coupler.time
+                self.coupler.reset_budget()
                 self.phase_name = "measured"
                 resumed = False
                 if bar is not None:
@@ -492,6 +493,7 @@ class Run:
             "steady_state": steadiness(q_series, U_means),
             "momentum_exchange_error": float(c.exchange.relative_error),
             "grains_lost": int(c.grains_lost),
+            "momentum_budget": c.momentum_budget() if self.measuring and hasattr(c, "_budget") else None,
             "wall_time": round(wall, 3),
             "stop_reason": reason,
             "seed": case.run.seed,

@@ -58,8 +58,13 @@ def test_default_run_then_report(tmp_path):
 
 @pytest.mark.parametrize("model", ["saltation", "collision"])
 def test_short_run_of_case_S1(tmp_path, model):
+    """Case S1 (10 s or more of spin-up, then 5 s measured). Over the measured phase the
+    x-momentum budget of the fluid column -- body force g sin(theta) h, bed shear, integrated
+    particle force F_x/(rho(1-C)) -- closes within 1 % of the body force (the flow is steady:
+    its depth-integrated momentum changes by less than that), and with the tendency term
+    included it closes to 1e-3 (the discrete equations conserve momentum)."""
     out = tmp_path / model
-    proc = bedload("run", "S1", "--model", model, "--sim-time", "0.5", "--out", str(out), "--json",
+    proc = bedload("run", "S1", "--model", model, "--sim-time", "5", "--out", str(out), "--json",
                    "--no-progress")
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -69,7 +74,13 @@ def test_short_run_of_case_S1(tmp_path, model):
     assert s["momentum_exchange_error"] <= 1e-10
     if model == "saltation":
         assert s["grain_contacts"] == 0
+    else:
+        assert s["grain_contacts"] > 0
     assert 0.3 * s["q_s_target"] < s["q_s"] < 3 * s["q_s_target"]
+    budget = s["momentum_budget"]
+    assert budget["particles"] < -0.2 * budget["body"]  # the grains carry a good part of the shear
+    assert abs(budget["residual"]) < 1e-3, budget
+    assert abs(budget["steady_residual"]) < 0.01, budget
 
 
 def _batch_error(series: np.ndarray, batches: int = 8) -> float:
