@@ -117,7 +117,9 @@ class PoissonSolver:
         for m, lam in enumerate(eig_x):
             a = lap_y + lam * np.eye(ny)
             inverses[m] = np.linalg.pinv(a) if m == 0 else np.linalg.inv(a)
-        self._inverses = inverses.astype(complex)
+        # real matrices, applied to the real and imaginary parts with einsum: a batched
+        # complex matmul goes through a threaded BLAS, which is slow when the cores are busy
+        self._inverses = np.ascontiguousarray(inverses)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve the Poisson equation for a cell field ``rhs`` of shape (ny, nx).
@@ -126,5 +128,7 @@ class PoissonSolver:
         velocity with zero normal flux at the walls). Returns phi, a new array.
         """
         rhs_hat = np.fft.rfft(rhs, axis=1)  # (ny, nm)
-        phi_hat = np.matmul(self._inverses, rhs_hat.T[:, :, None])[:, :, 0].T
+        inv = self._inverses
+        phi_hat = (np.einsum("mij,jm->im", inv, np.ascontiguousarray(rhs_hat.real))
+                   + 1j * np.einsum("mij,jm->im", inv, np.ascontiguousarray(rhs_hat.imag)))
         return np.fft.irfft(phi_hat, n=self.nx, axis=1)

@@ -58,13 +58,13 @@ def test_default_run_then_report(tmp_path):
 
 @pytest.mark.parametrize("model", ["saltation", "collision"])
 def test_short_run_of_case_S1(tmp_path, model):
-    """Case S1 (10 s or more of spin-up, then 5 s measured). Over the measured phase the
+    """Case S1 (10 s or more of spin-up, then 8 s measured). Over the measured phase the
     x-momentum budget of the fluid column -- body force g sin(theta) h, bed shear, integrated
     particle force F_x/(rho(1-C)) -- closes within 1 % of the body force (the flow is steady:
     its depth-integrated momentum changes by less than that), and with the tendency term
     included it closes to 1e-3 (the discrete equations conserve momentum)."""
     out = tmp_path / model
-    proc = bedload("run", "S1", "--model", model, "--sim-time", "5", "--out", str(out), "--json",
+    proc = bedload("run", "S1", "--model", model, "--sim-time", "8", "--out", str(out), "--json",
                    "--no-progress")
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout.strip().splitlines()[-1])
