@@ -118,7 +118,7 @@ def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, oth
 
     With the drag linearised about the current relative velocity, F = (m/tau) u_r, and the
     grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts,
-    the other forces of the last DEM step), the implicit drag is
+    their mean over the last interval: ``Coupler._other_forces``), the implicit drag is
 
         F = (F_exp - (dt/tau) G) / (1 + dt/tau),   dt/tau = dt |F_exp| / (m |u_r|).
 
@@ -132,7 +132,7 @@ def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, oth
     explicit : (n, 3) drag at the current relative velocity [N]
     u_rel : (n, 3) relative velocity [m/s]
     mass : (n,) DEM mass of the grains, (sigma + C_M rho) V [kg]
-    other : (n, 3) the other forces on the grains at the last DEM step [N]
+    other : (n, 3) the mean non-drag force on the grains over the last interval [N]
     interval : coupling interval [s]
     """
     speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
@@ -207,6 +207,10 @@ class Coupler:
         self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
         self.grains_lost = 0
         self._expected_mobile: int | None = None
+        self._prev_velocity = np.zeros((0, 3))
+        self._prev_seen = np.zeros(0, dtype=np.int64)
+        from .dem import gravity_vector
+        self._gravity = gravity_vector(case.particles, self.dem.fluid)
 
     # -- MPI helpers ---------------------------------------------------------------
     def allreduce(self, array: np.ndarray) -> np.ndarray:
@@ -274,8 +278,8 @@ class Coupler:
         drag_view = lmp.fix_array("drag")
         old = drag_view[mobile].copy()
         if case.coupling.drag_integration == "implicit" and len(ids):
-            force = implicit_drag(force, u_rel, lmp.atom_array("rmass")[mobile],
-                                  lmp.atom_array("f")[mobile] - old, self.interval)
+            mass = lmp.atom_array("rmass")[mobile]
+            force = implicit_drag(force, u_rel, mass, self._other_forces(ids, vel, mass, old), self.interval)
         fluct = np.column_stack([u_f, v_f])
         if case.coupling.two_way and case.dispersion.enabled and len(ids):
             work = particle_turbulence_source(u_mean_rel[:, :2], fluct, p.diameter, rho, nu, p.drag_law,
@@ -393,6 +397,29 @@ class Coupler:
             delivered = force.copy()
         return delivered
 
+    def _other_forces(self, ids: np.ndarray, vel: np.ndarray, mass: np.ndarray, drag: np.ndarray) -> np.ndarray:
+        """Mean non-drag force on each grain over the last interval [N] (gravity and contacts).
+
+        From the grain's momentum balance over that interval, m (v_now - v_before)/dt - F_drag;
+        contact forces spike over single DEM steps, so the force of the last step alone would
+        not do. Grains seen for the first time here (new, or arrived from another rank) get
+        their submerged weight.
+        """
+        top = int(ids.max())
+        if self._prev_velocity.shape[0] <= top:
+            grow = max(top + 1, 2 * self._prev_velocity.shape[0], 64) - self._prev_velocity.shape[0]
+            self._prev_velocity = np.vstack([self._prev_velocity, np.zeros((grow, 3))])
+            self._prev_seen = np.concatenate([self._prev_seen, np.full(grow, -1, dtype=np.int64)])
+        seen = self._prev_seen[ids] == self.intervals - 1
+        g_mag, ex, ey = self._gravity
+        other = mass[:, None] * np.array([g_mag * ex, g_mag * ey, 0.0])[None, :]
+        if np.any(seen):
+            dv = vel[seen] - self._prev_velocity[ids[seen]]
+            other[seen] = mass[seen, None] * dv / self.interval - drag[seen]
+        self._prev_velocity[ids] = vel
+        self._prev_seen[ids] = self.intervals
+        return other
+
     # -- grain supply ----------------------------------------------------------------
     def _count_lost(self, n_local: int) -> None:
         """Grains that left the domain (LIGGGHTS drops atoms that cross a non-periodic
@@ -434,7 +461,8 @@ class Coupler:
                 "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
                 "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
                 "budget": dict(budget) if budget is not None else None,
-                "grains_lost": self.grains_lost, "expected_mobile": self._expected_mobile}
+                "grains_lost": self.grains_lost, "expected_mobile": self._expected_mobile,
+                "prev_velocity": self._prev_velocity.copy(), "prev_seen": self._prev_seen.copy()}
 
     def load_state_dict(self, state: dict) -> None:
         self.flow.load_state_dict(state["flow"])
@@ -455,4 +483,7 @@ class Coupler:
             if state["budget"] is not None:
                 self._budget = dict(state["budget"])
         self.grains_lost = int(state.get("grains_lost", 0))
+        if "prev_velocity" in state:
+            self._prev_velocity = np.array(state["prev_velocity"])
+            self._prev_seen = np.array(state["prev_seen"])
         self._expected_mobile = state.get("expected_mobile")
