@@ -354,9 +354,11 @@ class Case:
 
     # -- (de)serialisation ---------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
+        """Plain data (tuples as lists), as a case file or the JSON of a result holds it."""
         out: dict[str, Any] = {"name": self.name}
         for name in SECTIONS:
-            out[name] = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in dataclasses.asdict(getattr(self, name)).items()}
         return out
 
     def to_json(self) -> str:

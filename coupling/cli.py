@@ -87,7 +87,7 @@ def _toml_dump(data: dict) -> str:
 # -- run -----------------------------------------------------------------------------------
 def _mpi_comm():
     """The MPI communicator when launched under mpirun with more than one rank, else None."""
-    if not any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")):
+    if not _under_mpirun():
         return None
     try:
         from mpi4py import MPI
@@ -100,8 +100,19 @@ SUPERVISED = "BEDLOAD_SUPERVISED"
 EXIT_ENGINE = 4
 
 
+def _world_size() -> int:
+    """Number of ranks mpirun started (1 outside mpirun; a singleton MPI init leaves
+    variables such as PMIX_RANK behind that must not count)."""
+    for key in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
+        try:
+            return int(os.environ[key])
+        except (KeyError, ValueError):
+            continue
+    return 1
+
+
 def _under_mpirun() -> bool:
-    return any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"))
+    return _world_size() > 1
 
 
 def _set_parent_death_signal() -> None:
