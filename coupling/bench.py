@@ -122,7 +122,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             c = Coupler(case, lmp)
             d = case.particles.diameter
             if case.bed.kind == "fixed":
-                U_c = 0.5 * (c.flow.state.U + np.roll(c.flow.state.U, -1, axis=1))
+                U_c = c.fluid_fields()["U"]
                 n0 = case.supply.initial_grains or initial_grain_count(
                     case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
                     0.6 * float(np.mean(U_c)))

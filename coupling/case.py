@@ -87,6 +87,13 @@ class DispersionConfig:
     lifetime_factor: float = 2.0
     redraw_every_step: bool = False
 
+    def parameters(self):
+        """The kernel's parameters (``coupling.dispersion.DispersionParameters``)."""
+        from .dispersion import DispersionParameters
+
+        return DispersionParameters(c_u=self.c_u, c_v=self.c_v, lifetime_factor=self.lifetime_factor,
+                                    redraw_every_step=self.redraw_every_step)
+
     def __post_init__(self) -> None:
         check_types(self, "dispersion")
         check("dispersion", "c_u", self.c_u, 0 <= self.c_u <= 3, "must be in [0, 3]")

@@ -182,17 +182,10 @@ def engine_failure(out: Path, code: int) -> str:
     return message + f". Logs: {out}/liggghts.log, {out}/run.log"
 
 
-def cmd_run(args) -> int:
-    if args.ranks and args.ranks > 1 and not _under_mpirun():
-        return _launch_mpi(args.ranks, args)
+def _case_and_run_directory(args):
+    """The case of ``bedload run`` with its command-line changes, and its run directory."""
     from .case import ConfigError
-    from .run import Run, RunDirectoryExists
 
-    supervise_here = not os.environ.get(SUPERVISED) and not _under_mpirun()
-    if args.resume:
-        if supervise_here:
-            return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], Path(args.resume))
-        return _resume_run(args)
     try:
         case = resolve_case(args.case)
         changes = {}
@@ -206,16 +199,33 @@ def cmd_run(args) -> int:
             case = case.replace(**changes)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
-    out = Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
+    return case, Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
+
+
+def _refuse_existing(out: Path, force: bool) -> None:
+    if out.exists() and any(out.iterdir()) and not force:
+        raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+
+
+def cmd_run(args) -> int:
+    if args.ranks and args.ranks > 1 and not _under_mpirun():
+        return _launch_mpi(args.ranks, args)
+    from .case import ConfigError
+    from .run import Run, RunDirectoryExists
+
+    supervise_here = not os.environ.get(SUPERVISED) and not _under_mpirun()
+    if args.resume:
+        if supervise_here:
+            return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], Path(args.resume))
+        return _resume_run(args)
+    case, out = _case_and_run_directory(args)
     if supervise_here:
-        if out.exists() and any(out.iterdir()) and not args.force:
-            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+        _refuse_existing(out, args.force)
         return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], out)
     comm = _mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     if rank == 0:
-        if out.exists() and any(out.iterdir()) and not args.force:
-            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+        _refuse_existing(out, args.force)
         out.mkdir(parents=True, exist_ok=True)
         (out / "run.log").unlink(missing_ok=True)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
@@ -317,22 +327,14 @@ def _launch_mpi(ranks: int, args) -> int:
         if a.startswith("--ranks="):
             continue
         cleaned.append(a)
-    from .case import ConfigError
     from .doctor import mpi_env
 
     cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "coupling.cli"] + cleaned
     if args.resume:
         out = Path(args.resume)
     else:
-        try:
-            case = resolve_case(args.case)
-            if args.model:
-                case = case.replace(particles={"model": args.model})
-        except ConfigError as exc:
-            raise UserError(str(exc)) from None
-        out = Path(args.out or Path("runs") / f"{case.name}-{case.particles.model}")
-        if out.exists() and any(out.iterdir()) and not args.force:
-            raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
+        _, out = _case_and_run_directory(args)
+        _refuse_existing(out, args.force)
     return supervise(cmd, out, env=mpi_env())
 
 

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfd.diagnostics import cell_velocity
 from cfd.grid import Grid
 from cfd.loglaw import LogLawFlow
 from cfd.solver import FlowModel
@@ -53,7 +54,7 @@ from cfd.state import Sources
 
 from .case import Case
 from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
-from .dispersion import DispersionParameters, EddyDispersion, particle_turbulence_source
+from .dispersion import EddyDispersion, particle_turbulence_source
 from .drag import drag_force
 from .exchange import interpolate_fields, project_to_cells
 from .handover import hand_over
@@ -96,11 +97,6 @@ class GrainSample:
     fluid_u: np.ndarray
     fluid_v: np.ndarray
     drag: np.ndarray
-
-
-def centred_velocity(U: np.ndarray) -> np.ndarray:
-    """U of the staggered grid (x-faces) averaged to the cell centres."""
-    return 0.5 * (U + np.roll(U, -1, axis=1))
 
 
 def velocity_gradient(grid: Grid, U_c: np.ndarray, u_star: np.ndarray | None, kappa: float) -> np.ndarray:
@@ -184,9 +180,7 @@ class Coupler:
         dispersion_seed = case.run.seed + 1000003
         if self.comm is not None and self.comm.Get_size() > 1:
             dispersion_seed = np.random.SeedSequence(dispersion_seed, spawn_key=(self.comm.Get_rank(),))
-        self.dispersion = EddyDispersion(dispersion_seed, DispersionParameters(
-            c_u=max(d.c_u, 1e-12), c_v=max(d.c_v, 1e-12), lifetime_factor=d.lifetime_factor,
-            redraw_every_step=d.redraw_every_step))
+        self.dispersion = EddyDispersion(dispersion_seed, d.parameters())
         self.volumes = self.grid.volumes(case.domain.width)
         self.grain_volume = case.particles.volume
         self.n_steps = case.steps_per_interval
@@ -229,8 +223,7 @@ class Coupler:
     def fluid_fields(self) -> dict[str, np.ndarray]:
         """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow."""
         s = self.flow.state
-        U_c = centred_velocity(s.U)
-        V_c = 0.5 * (s.V[:-1] + s.V[1:])
+        U_c, V_c = cell_velocity(s.U, s.V)
         nu_t = self.flow.eddy_viscosity()
         u_star = None
         if self.grid.y_bottom == 0.0:
@@ -263,10 +256,6 @@ class Coupler:
             hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
         if case.dispersion.enabled and len(ids):
             u_f, v_f = self.dispersion.sample(ids, at["k"], at["eps"], at["nu_t"], at["dUdy"], self.interval)
-            if case.dispersion.c_u == 0.0:
-                u_f = np.zeros_like(u_f)
-            if case.dispersion.c_v == 0.0:
-                v_f = np.zeros_like(v_f)
         else:
             u_f = v_f = np.zeros(len(ids))
         u_mean_rel = np.column_stack([at["U"] - vel[:, 0], at["V"] - vel[:, 1], -vel[:, 2]])
@@ -355,7 +344,7 @@ class Coupler:
         if not hasattr(self, "_budget"):
             self.reset_budget()
         b = self._budget
-        U1 = centred_velocity(self.flow.state.U)[0]
+        U1 = cell_velocity(self.flow.state.U, self.flow.state.V)[0][0]
         if self.grid.y_bottom == 0.0:
             u_star = self.flow.wall_shear_velocity(U1)
             b["wall"] += float(np.mean(u_star * np.abs(u_star)))

@@ -83,8 +83,8 @@ class DispersionParameters:
 
     def __post_init__(self) -> None:
         checks = [
-            ("c_u", self.c_u > 0.0, "> 0"),
-            ("c_v", self.c_v > 0.0, "> 0"),
+            ("c_u", self.c_u >= 0.0, ">= 0 (0: no streamwise fluctuation)"),
+            ("c_v", self.c_v >= 0.0, ">= 0 (0: no bed-normal fluctuation)"),
             ("lifetime_factor", self.lifetime_factor > 0.0, "> 0"),
             ("redraw_every_step", isinstance(self.redraw_every_step, bool), "True or False"),
             ("max_correlation", 0.0 <= self.max_correlation < 1.0, "in [0, 1)"),

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cfd.diagnostics import cell_velocity
+
 from .case import Case, case_from_dict
 from .checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
 from .coupler import Coupler
@@ -170,7 +172,7 @@ class Run:
                 c.grid, {"n_bed": bed.n_bed, "crest_level": bed.crest_level - c.dem.y_origin,
                          "packing": bed.packing, "coverage": bed.coverage, "y_origin": c.dem.y_origin,
                          "fluid_bottom": bed.fluid_bottom, "n_deposit": bed.n_deposit})
-        self.clear_U_mean = depth_mean(c.grid, 0.5 * (c.flow.state.U + np.roll(c.flow.state.U, -1, axis=1)))
+        self.clear_U_mean = depth_mean(c.grid, c.fluid_fields()["U"])
         if fixed and (case.supply.q_s > 0.0 or case.supply.initial_grains):
             n0 = case.supply.initial_grains or initial_grain_count(
                 case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
@@ -261,12 +263,12 @@ class Run:
         if self.rank != 0:
             return
         st = c.flow.state
-        U_c = 0.5 * (st.U + np.roll(st.U, -1, axis=1))
         fields = c.fluid_fields()
+        U_c = fields["U"]
         reynolds = fields["nu_t"] * fields["dUdy"]
         u_star = c.flow.wall_shear_velocity(U_c[0]) if c.grid.y_bottom == 0.0 else np.full(c.grid.nx, np.nan)
         row = {"time": c.time, "phase": 1.0 if self.measuring else 0.0, "U": U_c.mean(axis=1),
-               "V": (0.5 * (st.V[:-1] + st.V[1:])).mean(axis=1), "k": st.k.mean(axis=1),
+               "V": fields["V"].mean(axis=1), "k": st.k.mean(axis=1),
                "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
                "reynolds_stress": reynolds.mean(axis=1), "C": c.sources.C.mean(axis=1),
                "F_x": c.sources.F_x.mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
@@ -284,7 +286,7 @@ class Run:
         if self.rank != 0:
             return
         st = c.flow.state
-        self.file.append("snapshots/fluid", {"time": c.time, "U": st.U, "V": 0.5 * (st.V[:-1] + st.V[1:]),
+        self.file.append("snapshots/fluid", {"time": c.time, "U": st.U, "V": cell_velocity(st.U, st.V)[1],
                                              "k": st.k, "eps": st.eps})
         self.file.write_particles(self.snapshot_index, c.time, arrays)
         self.snapshot_index += 1

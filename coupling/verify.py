@@ -191,13 +191,15 @@ def _clear_water(case: Case):
 
 
 def check_fluctuations() -> list[dict]:
-    from .coupler import centred_velocity, velocity_gradient
+    from cfd.diagnostics import cell_velocity
+
+    from .coupler import velocity_gradient
     from .dispersion import EddyDispersion
 
     case = Case()
     flow = _clear_water(case)
     grid = flow.grid
-    U_c = centred_velocity(flow.state.U)
+    U_c = cell_velocity(flow.state.U, flow.state.V)[0]
     dUdy = velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
     j = int(np.argmin(np.abs(grid.y_centres - 0.2 * case.flow.depth)))
     k, eps = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0])
@@ -223,8 +225,9 @@ def check_clear_water_log_law() -> dict:
     grid = flow.grid
     U = flow.state.U.mean(axis=1)
     measured = float(np.sum(U * grid.dy) / case.flow.depth)
-    u_star = case.shear_velocity
-    expected = u_star / 0.41 * (math.log(30.0 * case.flow.depth / case.roughness) - 1.0)
+    from cfd.diagnostics import log_law_depth_mean
+
+    expected = log_law_depth_mean(case.shear_velocity, case.flow.depth, case.roughness)
     return _result("clear_water_log_law", measured, expected, 0.05, abs(measured / expected - 1) <= 0.05,
                    "depth-mean velocity of the steady clear-water solution, case S1")
 
