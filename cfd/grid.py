@@ -96,6 +96,13 @@ class Grid:
         return 0.5 * (self.y_faces[1:] + self.y_faces[:-1])
 
     @cached_property
+    def centre_spacing(self) -> np.ndarray:
+        """Distances between neighbouring cell centres [m], shape (ny - 1, 1), read-only."""
+        spacing = np.diff(self.y_centres)[:, None]
+        spacing.setflags(write=False)
+        return spacing
+
+    @cached_property
     def area(self) -> np.ndarray:
         """Cell areas in the x-y plane dx * dy [m^2], shape (ny, nx)."""
         return np.outer(self.dy, np.full(self.nx, self.dx))

@@ -26,6 +26,8 @@ positive for any time step.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from cfd.config import FlowConfig, KEpsilonConstants
@@ -79,8 +81,21 @@ def shear_production(grid: Grid, U: np.ndarray, V: np.ndarray, nu_t: np.ndarray,
 
 
 def concentration_gradient(grid: Grid, C: np.ndarray) -> np.ndarray:
-    """dC/dy at the cell centres [1/m] (second order, one-sided at the ends)."""
-    return np.gradient(C, grid.y_centres, axis=0)
+    """dC/dy at the cell centres [1/m]: second order inside (the three-point formula of
+    ``numpy.gradient`` on uneven spacing), first-order one-sided at the ends."""
+    below, centre, above, h = _gradient_coefficients(grid)
+    out = np.empty_like(C, dtype=float)
+    out[1:-1] = below * C[:-2] + centre * C[1:-1] + above * C[2:]
+    out[0] = (C[1] - C[0]) / h[0]
+    out[-1] = (C[-1] - C[-2]) / h[-1]
+    return out
+
+
+@lru_cache(maxsize=16)
+def _gradient_coefficients(grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    h = np.diff(grid.y_centres)
+    h1, h2 = h[:-1, None], h[1:, None]
+    return -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2)), h
 
 
 def buoyant_production(grid: Grid, C: np.ndarray, nu_t: np.ndarray, config: FlowConfig) -> np.ndarray:

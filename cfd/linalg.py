@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import lapack
 
 from cfd.grid import Grid
 
@@ -55,7 +55,7 @@ def solve_tridiagonal(lower: np.ndarray, diag: np.ndarray, upper: np.ndarray,
     if diag.ndim == 2 and diag.shape[1] <= _BANDED_COLUMNS and rhs.shape == diag.shape:
         # few columns (nx = 1 in the 1DV runs): the row loop below would pay numpy's
         # per-call overhead on arrays of one element; LAPACK's banded solver per column
-        # is about ten times faster there
+        # is much faster there
         return _solve_banded_columns(lower, diag, upper, rhs)
     c_prime = np.empty_like(diag)
     x = np.empty(np.broadcast_shapes(diag.shape, rhs.shape), dtype=np.result_type(diag, rhs))
@@ -75,17 +75,15 @@ _BANDED_COLUMNS = 4
 
 
 def _solve_banded_columns(lower, diag, upper, rhs) -> np.ndarray:
+    """Column by column with LAPACK's tridiagonal solver (dgtsv, partial pivoting)."""
     n, m = diag.shape
     x = np.empty(diag.shape, dtype=np.result_type(diag, rhs))
-    ab = np.empty((3, n), dtype=x.dtype)
     for i in range(m):
-        ab[0, 0] = 0.0
-        ab[0, 1:] = upper[:-1, i]
-        ab[1] = diag[:, i]
-        ab[2, :-1] = lower[1:, i]
-        ab[2, -1] = 0.0
-        x[:, i] = solve_banded((1, 1), ab, rhs[:, i], overwrite_ab=True, overwrite_b=False,
-                               check_finite=False)
+        _, _, _, x[:, i], info = lapack.dgtsv(lower[1:, i], diag[:, i], upper[:-1, i], rhs[:, i],
+                                              overwrite_dl=False, overwrite_d=False, overwrite_du=False,
+                                              overwrite_b=False)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"tridiagonal system of column {i} is singular (dgtsv info {info})")
     return x
 
 

@@ -18,7 +18,13 @@ from cfd.grid import Grid
 
 
 def shift_x(a: np.ndarray, offset: int) -> np.ndarray:
-    """``a`` at index i + offset along x (periodic), i.e. ``a[:, i + offset]``."""
+    """``a`` at index i + offset along x (periodic), i.e. ``a[:, i + offset]``.
+
+    With one column (nx = 1) that is ``a`` itself, returned as it is: read the
+    result, do not write to it.
+    """
+    if a.shape[1] == 1:
+        return a
     return np.roll(a, -offset, axis=1)
 
 
@@ -33,8 +39,8 @@ def to_interior_y_faces(cells: np.ndarray) -> np.ndarray:
 
 
 def centre_spacing(grid: Grid) -> np.ndarray:
-    """Distances between neighbouring cell centres, shape (ny - 1, 1) [m]."""
-    return np.diff(grid.y_centres)[:, None]
+    """Distances between neighbouring cell centres, shape (ny - 1, 1) [m] (read-only, cached)."""
+    return grid.centre_spacing
 
 
 def divergence(grid: Grid, U: np.ndarray, V: np.ndarray) -> np.ndarray:

@@ -39,6 +39,12 @@ def _frozen_array(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _finite(a: np.ndarray) -> bool:
+    """True when every element of ``a`` is finite (one reduction; exact: the full
+    check runs only when the sum is not finite, which an overflow alone can cause)."""
+    return bool(np.isfinite(np.add.reduce(a, axis=None))) or bool(np.isfinite(a).all())
+
+
 @dataclass(frozen=True, eq=False)
 class FlowState:
     """Flow fields at one instant (see the module docstring for the layout).
@@ -79,9 +85,9 @@ class FlowState:
             a = getattr(self, name)
             if a.shape != shape or a.ndim != 2:
                 raise ValueError(f"FlowState.{name} has shape {a.shape}: must be {shape}")
-            if not np.all(np.isfinite(a)):
+            if not _finite(a):
                 raise ValueError(f"FlowState.{name} holds non-finite values: must be finite")
-        if np.any(self.k <= 0.0) or np.any(self.eps <= 0.0):
+        if not (self.k.min() > 0.0 and self.eps.min() > 0.0):
             raise ValueError("FlowState.k and FlowState.eps must be > 0 everywhere")
 
     @property
@@ -128,9 +134,9 @@ class Sources:
             a = getattr(self, name)
             if a.ndim != 2 or a.shape != shape:
                 raise ValueError(f"Sources.{name} has shape {a.shape}: must be 2-D and equal to C's {shape}")
-            if not np.all(np.isfinite(a)):
+            if not _finite(a):
                 raise ValueError(f"Sources.{name} holds non-finite values: must be finite")
-        if np.any(self.C < 0.0) or np.any(self.C >= 1.0):
+        if not (self.C.min() >= 0.0 and self.C.max() < 1.0):
             raise ValueError(
                 f"Sources.C spans [{self.C.min()}, {self.C.max()}]: must lie in [0, 1)"
             )

@@ -54,9 +54,9 @@ Grains to fluid (projection, DESIGN §5 step 5)
     `project_to_cells` returns cell totals; the caller divides by the cell
     volumes ``grid.volumes(W)`` to obtain densities.
 
-Implementation: both stencils are stored as sparse matrices (scipy.sparse), so
-that applying them to several fields or several per-grain columns is one
-sparse product. There is no loop over grains.
+Implementation: the interpolation is four gathers of the stacked fields, the
+projection one ``np.bincount`` over every (stencil entry, column) pair; there is
+no loop over grains and nothing is built per call that grows with the grid.
 
 References
 ----------
@@ -155,15 +155,21 @@ class BilinearWeights:
 
     Attributes
     ----------
-    matrix : scipy.sparse.csr_array, shape (n, ny * nx)
-        Row p holds the four bilinear weights of grain p on the flattened cell
-        index ``j * nx + i``; every row sums to 1.
+    index : ndarray of intp, shape (4, n)
+        Flattened cell indices ``j * nx + i`` of the four centres around grain p
+        (south-west, south-east, north-west, north-east).
+    weight : ndarray, shape (4, n)
+        Their bilinear weights; they sum to 1 for every grain.
+    two_corners : bool
+        Only the south-west and north-west entries are non-zero (nx = 1).
     y : ndarray, shape (n,)
         Bed-normal positions of the grains [m] (for the log-law correction).
     """
 
-    matrix: sparse.csr_array
+    index: np.ndarray
+    weight: np.ndarray
     y: np.ndarray
+    two_corners: bool = False
 
     def apply(self, field: np.ndarray) -> np.ndarray:
         """Interpolate a cell field (ny, nx), or a stack (ny, nx, m), to the grains.
@@ -171,7 +177,28 @@ class BilinearWeights:
         Returns a new array of shape (n,) or (n, m).
         """
         field = np.asarray(field, dtype=float)
-        return self.matrix @ field.reshape((self.matrix.shape[1],) + field.shape[2:])
+        if field.ndim == 2:
+            return self.apply_columns(field.reshape(1, -1))[0]
+        stacked = np.ascontiguousarray(np.moveaxis(field.reshape((-1,) + field.shape[2:]), -1, 0))
+        return self.apply_columns(stacked).T
+
+    def apply_columns(self, fields: np.ndarray) -> np.ndarray:
+        """Interpolate m flattened cell fields, shape (m, ny * nx), to the grains: (m, n)."""
+        corners = (0, 2) if self.two_corners else range(4)
+        out = None
+        for corner in corners:
+            term = np.take(fields, self.index[corner], axis=1)
+            term *= self.weight[corner]
+            out = term if out is None else out.__iadd__(term)
+        return out
+
+    @property
+    def matrix(self) -> sparse.csr_array:
+        """The stencil as a sparse matrix (n, ny * nx); row p holds grain p's weights."""
+        n = self.index.shape[1]
+        size = int(self.index.max()) + 1 if n else 0
+        return sparse.csr_array((self.weight.T.ravel(), self.index.T.ravel(), np.arange(0, 4 * n + 1, 4)),
+                                shape=(n, max(size, 1)))
 
 
 def bilinear_weights(grid: Grid, x, y) -> BilinearWeights:
@@ -192,6 +219,22 @@ def bilinear_weights(grid: Grid, x, y) -> BilinearWeights:
     """
     x, y = _check_positions(x, y)
     n, nx = x.size, grid.nx
+    index = np.empty((4, n), dtype=np.intp)
+    weight = np.empty((4, n))
+    yc = grid.y_centres
+    j_south = _locators(grid)[1].last_below(y)
+    np.clip(j_south, 0, grid.ny - 2, out=j_south)
+    w_north = (y - yc[j_south]) / (yc[j_south + 1] - yc[j_south])
+    np.clip(w_north, 0.0, 1.0, out=w_north)
+    w_south = 1.0 - w_north
+    if nx == 1:
+        # every centre of a row is the same cell: the x weights are 1 and 0
+        index[0] = index[1] = j_south
+        index[2] = index[3] = j_south + 1
+        weight[0] = w_south
+        weight[2] = w_north
+        weight[1] = weight[3] = 0.0
+        return BilinearWeights(index=index, weight=weight, y=y, two_corners=True)
     # Position in units of dx from the first centre; its floor is the western centre,
     # -1 meaning the last centre seen across the periodic seam.
     s = _wrap_x(grid, x) * (1.0 / grid.dx) - 0.5
@@ -201,32 +244,17 @@ def bilinear_weights(grid: Grid, x, y) -> BilinearWeights:
     i_west += nx * (i_west < 0)
     i_east = i_west + 1
     i_east -= nx * (i_east >= nx)
-
-    yc = grid.y_centres
-    j_south = _locators(grid)[1].last_below(y)
-    np.clip(j_south, 0, grid.ny - 2, out=j_south)
-    w_north = (y - yc[j_south]) / (yc[j_south + 1] - yc[j_south])
-    np.clip(w_north, 0.0, 1.0, out=w_north)
-
-    # Built as (4, n) rows (contiguous writes), transposed once to the per-grain layout.
-    index = np.empty((4, n), dtype=np.intp)
-    weight = np.empty((4, n))
     row_s = j_south * nx
     np.add(row_s, i_west, out=index[0])
     np.add(row_s, i_east, out=index[1])
     np.add(index[0], nx, out=index[2])
     np.add(index[1], nx, out=index[3])
     w_west = 1.0 - w_east
-    w_south = 1.0 - w_north
     np.multiply(w_west, w_south, out=weight[0])
     np.multiply(w_east, w_south, out=weight[1])
     np.multiply(w_west, w_north, out=weight[2])
     np.multiply(w_east, w_north, out=weight[3])
-    index = np.ascontiguousarray(index.T)
-    weight = np.ascontiguousarray(weight.T)
-    matrix = sparse.csr_array((weight.ravel(), index.ravel(), np.arange(0, 4 * n + 1, 4)),
-                              shape=(n, grid.ny * nx))
-    return BilinearWeights(matrix=matrix, y=y)
+    return BilinearWeights(index=index, weight=weight, y=y)
 
 
 def log_law_factor(grid: Grid, y, roughness: float) -> np.ndarray:
@@ -335,12 +363,17 @@ def interpolate_fields(grid: Grid, fields: Mapping[str, np.ndarray], x, y,
         raise ValueError(f"log_law_fields {sorted(unknown)} are not among the fields {sorted(names)}")
     if not names:
         return {}
-    stack = np.stack([_check_field(grid, fields[name], name) for name in names], axis=-1)
+    stack = np.empty((len(names), grid.ny * grid.nx))
+    for c, name in enumerate(names):
+        stack[c] = _check_field(grid, fields[name], name).ravel()
     weights = bilinear_weights(grid, x, y)
-    values = weights.apply(stack)
-    factor = log_law_factor(grid, weights.y, log_law_roughness) if corrected else None
-    return {name: values[:, c] * factor if name in corrected else values[:, c].copy()
-            for c, name in enumerate(names)}
+    values = weights.apply_columns(stack)
+    if corrected:
+        factor = log_law_factor(grid, weights.y, log_law_roughness)
+        for c, name in enumerate(names):
+            if name in corrected:
+                values[c] *= factor
+    return dict(zip(names, values))
 
 
 def _x_stencil(grid: Grid, x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -427,7 +460,11 @@ def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
 
     # Rows [0, ny nx) take the end terms, rows [ny nx, ny nx + (ny + 1) nx) the
     # difference array of the middle cells (+1/d at j_lo + 1, -1/d at j_hi).
+    # Each (slot, grain, column) entry is accumulated with one bincount.
     n_end = ny * nx
+    n_rows = n_end + (ny + 1) * nx
+    columns = values.reshape(n, -1)
+    m = columns.shape[1]
     index = np.empty((4, n_x, n), dtype=np.intp)
     weight = np.empty((4, n_x, n))
     row_lo = j_lo * nx
@@ -441,13 +478,11 @@ def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
     np.add(index[0], n_end + nx, out=index[2])
     np.add(index[1], n_end, out=index[3])
     np.negative(weight[2], out=weight[3])
-    # One sparse matrix per stencil slot, each with one entry per grain (column): the
-    # slot arrays stay contiguous and the products add into a small (cells, m) array.
-    columns = values.reshape(n, -1)
-    one_per_grain = np.arange(n + 1)
-    rows = np.zeros((n_end + (ny + 1) * nx, columns.shape[1]))
-    for slot_index, slot_weight in zip(index.reshape(4 * n_x, n), weight.reshape(4 * n_x, n)):
-        rows += sparse.csc_array((slot_weight, slot_index, one_per_grain), shape=(rows.shape[0], n)) @ columns
+    flat_index = index.ravel()
+    flat_weight = weight.reshape(4 * n_x, n)
+    rows = np.empty((n_rows, m))
+    for c in range(m):
+        rows[:, c] = np.bincount(flat_index, weights=(flat_weight * columns[:, c]).ravel(), minlength=n_rows)
     ends = rows[:n_end].reshape(ny, nx, -1)
     middle = np.cumsum(rows[n_end:].reshape(ny + 1, nx, -1), axis=0)[:ny]
     total = ends + grid.dy[:, None, None] * middle
