@@ -9,13 +9,18 @@ Measured, for one case (the built-in ``default``, flume condition S1, unless tol
   (``ParticleStatistics.record``) and on its output schedule (a ``RunFile`` profile record
   every ``output.profile_every``, a particle snapshot every ``output.snapshot_every``).
 
-The two are measured on the same instance in alternating blocks of intervals, so a
-change of the machine's load during the measurement falls on both alike. Reported:
+The two are measured on the same instance in alternating blocks of intervals, in the
+order DEM, coupled, coupled, DEM, ..., so that a change of the machine's load or of the
+bed during the measurement falls on both alike. Reported:
 grain-steps per second (grains = every atom LIGGGHTS holds, the frozen bed included,
 since the engine pays for those too; the mobile count is given alongside), the ratio
 coupled / DEM-alone of the wall time per grain-step, and the split of the coupled wall
 time between DEM, exchange, fluid, statistics and output (``Coupler.timings`` and timers
-around the statistics and output calls).
+around the statistics and output calls). With ``run.overlap`` (the default for serial
+runs) a worker thread projects the sources and advances the fluid while LIGGGHTS runs:
+that work costs no wall time and is reported apart, as ``concurrent_s``; the split
+counts only the calling thread (the DEM included), and ``other`` holds what it waited
+for the worker beyond the DEM.
 
 Scaling: the cost per grain-step of coupled and DEM-alone runs on erodible beds of about
 1 000, 10 000 and 50 000 grains (collision model, three layers on the frozen layer, the
@@ -143,17 +148,23 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             snapshot_every = max(1, int(round(case.output.snapshot_every / c.interval)))
             for key in c.timings:
                 c.timings[key] = 0.0
+            for key in c.concurrent_timings:
+                c.concurrent_timings[key] = 0.0
             dem_wall = coupled_wall = stats_wall = output_wall = 0.0
             snapshots = 0
-            for _ in range(blocks):
+            def dem_alone_block() -> float:
                 _barrier(comm)
                 t0 = clock()
                 for _ in range(per_block):
                     c.dem.run(steps)
                 _barrier(comm)
-                dem_wall += clock() - t0
                 # the fluid stood still meanwhile: move the coupler's time origin of the DEM
                 c._dem_time0 += per_block * steps * case.dem.timestep
+                return clock() - t0
+
+            def coupled_block() -> tuple[float, float, float]:
+                nonlocal snapshots
+                stats_s = output_s = 0.0
                 t0 = clock()
                 for _ in range(per_block):
                     c.step()
@@ -163,20 +174,35 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                     stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
                                  comm=comm)
                     to = clock()
-                    stats_wall += to - ts
+                    stats_s += to - ts
                     if c.intervals % profile_every == 0:
                         _record_profile(c, out, q)
                     if c.intervals % snapshot_every == 0:
                         _snapshot(c, out, snapshots, comm)
                         snapshots += 1
-                    output_wall += clock() - to
+                    output_s += clock() - to
                 _barrier(comm)
-                coupled_wall += clock() - t0
+                return clock() - t0, stats_s, output_s
+
+            # blocks in the order DEM, coupled, coupled, DEM, DEM, ... (ABBA): a cost that
+            # drifts linearly in time (the bed evolving, the machine's load) falls on both
+            # alike instead of always on the coupled block, which comes second
+            for block in range(blocks):
+                first_dem = block % 2 == 0
+                if first_dem:
+                    dem_wall += dem_alone_block()
+                wall, stats_s, output_s = coupled_block()
+                coupled_wall += wall
+                stats_wall += stats_s
+                output_wall += output_s
+                if not first_dem:
+                    dem_wall += dem_alone_block()
             if out is not None:
                 out.close()
             intervals = blocks * per_block
             grain_steps = natoms * steps * intervals
             timings = dict(c.timings)
+            concurrent = dict(c.concurrent_timings)
         split = {"dem": timings["dem"], "exchange": timings["exchange"], "fluid": timings["fluid"],
                  "statistics": stats_wall, "output": output_wall}
         accounted = sum(split.values())
@@ -197,6 +223,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             "coupled_wall_per_sim_s": coupled_wall / (intervals * c.interval),
             "time_split_s": split,
             "time_split": {k: v / coupled_wall for k, v in split.items()},
+            "concurrent_s": concurrent,
             "peak_memory_mib": peak_memory_mib(),
             "load_average": list(os.getloadavg()),
         }
@@ -321,7 +348,7 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
         r = run_worker(spec)
         scaling.append({k: r[k] for k in ("grains", "mobile_grains", "dem_us_per_grain_step",
                                           "coupled_us_per_grain_step", "coupled_over_dem", "dem_grain_steps_per_s",
-                                          "coupled_grain_steps_per_s", "time_split", "peak_memory_mib",
+                                          "coupled_grain_steps_per_s", "time_split", "concurrent_s", "peak_memory_mib",
                                           "build_wall_s", "sim_time", "load_average")})
     # ranks over one
     n_ranks = QUICK_RANKS_GRAINS if quick else RANKS_GRAINS
@@ -354,6 +381,7 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
         "coupled_over_dem": main["coupled_over_dem"],
         "time_split": main["time_split"],
         "time_split_s": main["time_split_s"],
+        "concurrent_s": main["concurrent_s"],
         "coupled_wall_per_sim_s": main["coupled_wall_per_sim_s"],
         "s1_20s_wall_estimate_s": s1_estimate,
         "scaling": scaling,
@@ -383,6 +411,10 @@ def format_bench(r: dict) -> str:
              f"  coupled        {r['coupled_grain_steps_per_s'] / 1e6:8.3f} M grain-steps/s",
              f"  coupled / DEM  {r['coupled_over_dem']:8.3f}   (target <= {r['targets']['coupled_over_dem_default']})",
              "  coupled wall time: " + ", ".join(f"{k} {pct(v)}" for k, v in r["time_split"].items())]
+    overlapped = r.get("concurrent_s") or {}
+    if any(overlapped.values()):
+        lines.append("  done by the worker thread while LIGGGHTS ran (no wall time): "
+                     + ", ".join(f"{k} {v:.3f} s" for k, v in overlapped.items()))
     if r["s1_20s_wall_estimate_s"] is not None:
         lines.append(f"  S1, 20 s measured + 5 s spin-up: about {r['s1_20s_wall_estimate_s']:.0f} s wall "
                      f"(target <= {r['targets']['s1_20s_wall']:.0f} s)")

@@ -201,10 +201,18 @@ class RunConfig:
         Simulated time of the measured phase [s] (after the spin-up).
     seed : int
         Seed of every random choice (bed packing, grain placement, fluctuations).
+    overlap : bool
+        Serial runs: while LIGGGHTS advances an interval, a worker thread projects the
+        sources and advances the fluid, which depend only on the state at the start of
+        the interval (DESIGN 5, steps 5-6). The results are identical either way; with
+        it the fluid step costs no wall time as long as it is shorter than the DEM
+        interval, at the price of a second core in use part of the time. Runs on
+        several MPI ranks never overlap (every core runs a rank).
     """
 
     sim_time: float = 2.0
     seed: int = 1
+    overlap: bool = True
 
     def __post_init__(self) -> None:
         check_types(self, "run")

@@ -41,7 +41,9 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time as wallclock
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +63,9 @@ from .handover import hand_over
 from .liggghts import Liggghts
 
 log = logging.getLogger(__name__)
+
+
+GIL_SWITCH_INTERVAL = 5e-5  # [s] (see Coupler.__init__, run.overlap)
 
 
 @dataclass
@@ -197,8 +202,20 @@ class Coupler:
         self.sample: GrainSample | None = None
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
+        self._fields = None
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
+        # wall time of each part in the calling thread, and the time of the exchange and
+        # fluid work that the worker thread did while LIGGGHTS ran (run.overlap)
         self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
+        self.concurrent_timings = {"exchange": 0.0, "fluid": 0.0}
+        serial = self.comm is None or self.comm.Get_size() == 1
+        self._worker = None
+        if case.run.overlap and serial:
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bedload-fluid")
+            # This thread needs the GIL back for a few microseconds when LIGGGHTS returns;
+            # by default CPython makes a waiting thread wait up to 5 ms for it, longer
+            # than the whole fluid step.
+            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
         self.grains_lost = 0
         self._expected_mobile: int | None = None
         self._prev_velocity = np.zeros((0, 3))
@@ -221,8 +238,21 @@ class Coupler:
 
     # -- fluid fields at the grains --------------------------------------------------
     def fluid_fields(self) -> dict[str, np.ndarray]:
-        """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow."""
+        """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow, and C (read-only arrays).
+
+        Computed once per flow state: the coupler computes them right after the fluid
+        step (in the overlap with the DEM, see ``run.overlap``), the next interval's
+        interpolation only reads them.
+        """
         s = self.flow.state
+        cached = self._fields
+        if cached is not None and cached[0] is s and cached[1] is self.concentration:
+            return dict(cached[2])
+        fields = self._compute_fluid_fields(s)
+        self._fields = (s, self.concentration, fields)
+        return dict(fields)
+
+    def _compute_fluid_fields(self, s) -> dict[str, np.ndarray]:
         U_c, V_c = cell_velocity(s.U, s.V)
         nu_t = self.flow.eddy_viscosity()
         u_star = None
@@ -287,10 +317,38 @@ class Coupler:
                                   vel[:, 2].copy(), at["U"] + u_f, at["V"] + v_f, force)
 
         t_dem = clock()
-        self.dem.run(n, setup=self.needs_setup)
+        setup = self.needs_setup
         self.needs_setup = False
-        t_exchange = clock()
+        if self._worker is not None:
+            # steps 5-6 use only what was read before the run: the worker thread does them
+            # while LIGGGHTS runs the interval here (ctypes releases the GIL during the call)
+            post = self._worker.submit(self._exchange_and_fluid, x, y, ids, impulse, work,
+                                       self.concurrent_timings)
+            self._timed_dem_run(n, setup)
+            post.result()
+        else:
+            self._timed_dem_run(n, setup)
+            self._exchange_and_fluid(x, y, ids, impulse, work, self.timings)
+        self.intervals += 1
+        self.time = self.intervals * self.interval
+        dem_time = self.lmp.timestep * dt - self._dem_time0
+        if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
+            raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
+        self.timings["exchange"] += t_dem - t_start
 
+    def _timed_dem_run(self, steps: int, setup: bool) -> None:
+        t0 = wallclock.perf_counter()
+        self.dem.run(steps, setup=setup)
+        self.timings["dem"] += wallclock.perf_counter() - t0
+
+    def _exchange_and_fluid(self, x, y, ids, impulse, work, timings: dict) -> None:
+        """DESIGN 5 steps 5-6: project the interval's sources and advance the fluid
+        (``timings`` gets the time of each part)."""
+        clock = wallclock.perf_counter
+        t_exchange = clock()
+        case = self.case
+        p = case.particles
+        rho = case.flow.density
         # grains to cells: impulse over the interval (as a mean force), volumes, work
         per_grain = np.column_stack([impulse[:, 0] / self.interval, impulse[:, 1] / self.interval,
                                      np.full(len(ids), self.grain_volume), work])
@@ -320,15 +378,10 @@ class Coupler:
         self.flow.advance(self.interval, self.sources)
         t_end = clock()
         self._accumulate_budget(rho)
-        self.intervals += 1
-        self.time = self.intervals * self.interval
-        dem_time = self.lmp.timestep * dt - self._dem_time0
-        if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
-            raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
-        t = self.timings
-        t["dem"] += t_exchange - t_dem
+        self.fluid_fields()  # for the next interval's interpolation
+        t = timings
         t["fluid"] += t_end - t_fluid
-        t["exchange"] += (t_dem - t_start) + (t_fluid - t_exchange) + (clock() - t_end)
+        t["exchange"] += (t_fluid - t_exchange) + (clock() - t_end)
 
     # -- momentum budget of the fluid column ---------------------------------------------
     def reset_budget(self) -> None:

@@ -30,6 +30,14 @@ import numpy as np
 from .handover import hand_over
 
 ANGLE_BINS = np.linspace(0.0, 90.0, 46)  # degrees
+_ANGLE_BIN_WIDTH = ANGLE_BINS[1] - ANGLE_BINS[0]
+
+
+def _angle_histogram(angles: np.ndarray) -> np.ndarray:
+    """Counts of angles in (0, 90] degrees in the bins of ANGLE_BINS (90 in the last one)."""
+    n_bins = len(ANGLE_BINS) - 1
+    index = np.minimum((angles * (1.0 / _ANGLE_BIN_WIDTH)).astype(np.intp), n_bins - 1)
+    return np.bincount(index, minlength=n_bins)
 
 
 @dataclass
@@ -109,6 +117,10 @@ class ParticleStatistics:
         self._held = np.zeros(0, dtype=np.int64)  # ids sampled here last time (MPI hand-over)
 
     @property
+    def _inv_bin_width(self) -> float:
+        return 1.0 / (self.edges[1] - self.edges[0])
+
+    @property
     def centres(self) -> np.ndarray:
         return 0.5 * (self.edges[1:] + self.edges[:-1])
 
@@ -133,12 +145,13 @@ class ParticleStatistics:
         self.sum_q += q_s
         self.sum_q2 += q_s * q_s
         self.sum_grains += len(ids)
-        which = np.searchsorted(self.edges, y, side="right") - 1
-        inside = (which >= 0) & (which < len(self.count))
-        w = which[inside]
-        self.count += np.bincount(w, minlength=len(self.count))
-        self.sum_u += np.bincount(w, weights=u[inside], minlength=len(self.count))
-        self.sum_v += np.bincount(w, weights=v[inside], minlength=len(self.count))
+        nb = len(self.count)
+        which = np.floor((np.asarray(y) - self.edges[0]) * self._inv_bin_width)
+        inside = (which >= 0.0) & (which < nb)
+        w = which[inside].astype(np.intp)
+        self.count += np.bincount(w, minlength=nb)
+        self.sum_u += np.bincount(w, weights=u[inside], minlength=nb)
+        self.sum_v += np.bincount(w, weights=v[inside], minlength=nb)
         if concentration_profile is not None:
             if self.sum_concentration is None:
                 self.sum_concentration = np.zeros_like(concentration_profile)
@@ -157,8 +170,8 @@ class ParticleStatistics:
             u_in, v_in = t.last_u[ids[hit]], t.last_v[ids[hit]]
             impact = np.degrees(np.arctan2(-v_in, np.abs(u_in)))
             rebound = np.degrees(np.arctan2(v[hit], np.abs(u[hit])))
-            self.impact_hist += np.histogram(impact, ANGLE_BINS)[0]
-            self.rebound_hist += np.histogram(rebound, ANGLE_BINS)[0]
+            self.impact_hist += _angle_histogram(impact)
+            self.rebound_hist += _angle_histogram(rebound)
             self.n_impacts += int(hit.sum())
             hop = t.max_y[ids[hit]] - y[hit]
             valid = np.isfinite(hop) & (hop > 0.0)

@@ -74,10 +74,11 @@ def test_grain_contacts_only_in_the_collision_model(tmp_path, model):
         assert max(contacts) > 0
 
 
-def _positions(tmp_path, name, seed):
-    case = small_case(run={"seed": seed})
+def _positions(tmp_path, name, seed, overlap=True):
+    case = small_case(run={"seed": seed, "overlap": overlap})
     with Liggghts(tmp_path / f"{name}.log") as lmp:
         c = Coupler(case, lmp)
+        assert (c._worker is not None) == overlap
         _flying_grains(c, 40)
         for _ in range(100):
             c.step()
@@ -92,6 +93,14 @@ def test_same_seed_gives_identical_results(tmp_path):
     x3, _ = _positions(tmp_path, "c", seed=6)
     assert np.array_equal(x1, x2) and np.array_equal(U1, U2)
     assert x1.shape != x3.shape or not np.array_equal(x1, x3)
+
+
+def test_overlapping_fluid_and_dem_changes_nothing(tmp_path):
+    """run.overlap advances the fluid in a worker thread while LIGGGHTS runs: the
+    results must be bit-identical to the sequential order."""
+    x1, U1 = _positions(tmp_path, "a", seed=5, overlap=True)
+    x2, U2 = _positions(tmp_path, "b", seed=5, overlap=False)
+    assert np.array_equal(x1, x2) and np.array_equal(U1, U2)
 
 
 def test_one_way_log_law_flow_is_not_changed_by_the_grains(tmp_path):
