@@ -58,7 +58,7 @@ def clearwater_json(slope: float, depth: float, ks: float = 0.005, nx: int = 1, 
     return {
         "u_star": u_star,
         "u_star_theory": config.shear_velocity,
-        "U_mean": diagnostics.depth_mean_velocity(grid, state.U),
+        "U_mean": diagnostics.depth_mean_velocity(grid, state.U, config),
         "U_mean_log_law": float(diagnostics.log_law_depth_mean(config.shear_velocity, depth, ks, kappa)),
         "profile": {name: [float(v) for v in values] for name, values in prof.items()},
     }

@@ -81,9 +81,22 @@ def bed_shear_velocity(grid: Grid, U: np.ndarray, config: FlowConfig) -> np.ndar
     return boundary.smooth_wall_shear_velocity(U[0], y1, config.viscosity, config.constants.kappa)
 
 
-def depth_mean_velocity(grid: Grid, U: np.ndarray) -> float:
-    """Depth- and x-averaged velocity U_m over the fluid domain [m/s]."""
-    return float(np.sum(x_average(U) * grid.dy) / (grid.depth - grid.y_bottom))
+def depth_mean_velocity(grid: Grid, U: np.ndarray, config: FlowConfig | None = None) -> float:
+    """Depth- and x-averaged velocity U_m over the fluid domain [m/s].
+
+    Midpoint rule over the cells. With ``config`` of a rough-wall bed, the
+    first cell [0, 2 y_1] contributes the integral of the wall function's log
+    law U = (u*/kappa) ln(30 y/k_s) instead of U_1 times its height: the wall
+    function defines U there, and the log-law mean (u*/kappa)(ln(30 h/k_s) - 1)
+    integrates the same law from y = 0 (the midpoint value U_1 exceeds the
+    cell mean by (u*/kappa)(1 - ln 2)).
+    """
+    column = x_average(U) * grid.dy
+    if config is not None and config.bed == "rough_wall":
+        u_star = x_average(bed_shear_velocity(grid, U, config)[None, :])[0]
+        d1 = grid.dy[0]
+        column[0] = u_star / config.constants.kappa * d1 * (np.log(30.0 * d1 / config.roughness) - 1.0)
+    return float(np.sum(column) / (grid.depth - grid.y_bottom))
 
 
 def kappa_diagnostic(grid: Grid, U: np.ndarray, u_star: float, kappa: float = 0.41) -> np.ndarray:

@@ -26,7 +26,9 @@ One step of length dt (finite volumes on the staggered grid of
    the discrete steady equations whatever dt.
 3. k and eps with the new velocity and the old nu_t: diffusion along y
    implicit (the eps gradient at the y-faces from a power-law reconstruction,
-   exact for eps ~ 1/y, see :func:`cfd.operators.power_law_gradient_weight`),
+   exact for eps ~ 1/y, see :func:`cfd.operators.power_law_gradient_weight`,
+   times nu_t interpolated linearly to the face, so that the eps flux is exact
+   in a log layer on any grid),
    the sources split positively (implicit sinks), k_1 and eps_1 of
    the wall function imposed in the first cell, eps_surf (damped lid) at the
    lid face; floors keep k and eps positive and the turbulence length scale
@@ -113,6 +115,8 @@ class FlowModel:
         self._dyc = centre_spacing(grid)
         self._heights = (grid.y_centres - grid.y_bottom)[:, None]
         self._face_heights = (grid.y_faces[1:-1] - grid.y_bottom)[:, None]
+        # weight of the upper cell in the linear interpolation of a cell field to the face
+        self._face_weight = (self._face_heights - self._heights[:-1]) / self._dyc
         self._two_d = grid.nx > 1
         self._poisson = PoissonSolver(grid) if self._two_d else None
         h_domain = grid.depth - grid.y_bottom
@@ -284,9 +288,18 @@ class FlowModel:
             flux_x = diff_x * (phi - shift_x(phi, -1)) / dx
             rhs = rhs + dt * ((shift_x(flux_x, 1) - flux_x) / dx
                               - upwind_advection_cells(self.grid, U, V, phi))
-        alpha = dt * (nu + to_interior_y_faces(nu_t) / sigma) / dyc
         if power_law:
-            alpha = alpha * power_law_gradient_weight(self._heights, self._face_heights, phi)
+            # The power-law gradient is the gradient at the face, so it takes the
+            # diffusivity at the face: nu_t interpolated linearly to the face height
+            # (the plain average of the two cells is that only midway between them;
+            # next to a wall cell with thinner cells above it underestimates the
+            # face value, by up to a quarter, and starves the eps flux from the wall).
+            w = self._face_weight
+            nu_t_face = (1.0 - w) * nu_t[:-1] + w * nu_t[1:]
+            alpha = (dt * (nu + nu_t_face / sigma) / dyc
+                     * power_law_gradient_weight(self._heights, self._face_heights, phi))
+        else:
+            alpha = dt * (nu + to_interior_y_faces(nu_t) / sigma) / dyc
         lower, diag, upper = self._diffusion_rows(alpha, dy)
         diag += dt * implicit
         if top_value is not None:

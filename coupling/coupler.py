@@ -452,12 +452,12 @@ class Coupler:
             grow = max(top + 1, 2 * self._prev_velocity.shape[0], 64) - self._prev_velocity.shape[0]
             self._prev_velocity = np.vstack([self._prev_velocity, np.zeros((grow, 3))])
             self._prev_seen = np.concatenate([self._prev_seen, np.full(grow, -1, dtype=np.int64)])
-        seen = self._prev_seen[ids] == self.intervals - 1
-        g_mag, ex, ey = self._gravity
-        other = mass[:, None] * np.array([g_mag * ex, g_mag * ey, 0.0])[None, :]
-        if np.any(seen):
-            dv = vel[seen] - self._prev_velocity[ids[seen]]
-            other[seen] = mass[seen, None] * dv / self.interval - drag[seen]
+        unseen = self._prev_seen[ids] != self.intervals - 1
+        other = (vel - self._prev_velocity[ids]) * (mass * (1.0 / self.interval))[:, None]
+        other -= drag
+        if unseen.any():
+            g_mag, ex, ey = self._gravity
+            other[unseen] = mass[unseen, None] * np.array([g_mag * ex, g_mag * ey, 0.0])[None, :]
         self._prev_velocity[ids] = vel
         self._prev_seen[ids] = self.intervals
         return other

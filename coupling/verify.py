@@ -222,11 +222,10 @@ def check_fluctuations() -> list[dict]:
 def check_clear_water_log_law() -> dict:
     case = Case()
     flow = _clear_water(case)
-    grid = flow.grid
-    U = flow.state.U.mean(axis=1)
-    measured = float(np.sum(U * grid.dy) / case.flow.depth)
-    from cfd.diagnostics import log_law_depth_mean
+    from cfd.diagnostics import depth_mean_velocity, log_law_depth_mean
 
+    # the wall cell counts with the log law the wall function puts there, as in the formula
+    measured = depth_mean_velocity(flow.grid, flow.state.U, flow.config)
     expected = log_law_depth_mean(case.shear_velocity, case.flow.depth, case.roughness)
     return _result("clear_water_log_law", measured, expected, 0.05, abs(measured / expected - 1) <= 0.05,
                    "depth-mean velocity of the steady clear-water solution, case S1")

@@ -4,15 +4,17 @@ Case S1 of DESIGN section 7 without sediment: i_b = 0.03, h = 0.0385 m,
 k_s = 0.005 m, u* = sqrt(g h i_b) = 0.1064 m/s. Default grid: ny = 32 uniform
 cells, first cell centre y_1 = 0.60 mm above the bed (> k_s/30 = 0.17 mm).
 
-Measured model figures (ny = 32):
-U_m is 5.4 % (damped lid) / 4.5 % (symmetry) above the log-law mean; the U
-profile is within 2.0 % of the log law below 0.2 h; the wake, the largest
-excess of U over the log law above 0.2 h, is 6.7 % (damped) / 6.0 %
-(symmetry). The excess is the standard k-epsilon model's, not the
-discretisation's: an independent continuous solution of the same 1DV
-equations (scipy solve_bvp, test_agrees_with_continuous_model) gives U_m
-+4.9 % (damped) / +4.0 % (symmetry), and the finite-volume profile is within
-1.5 % of it. In the outer flow the model's nu_t is 15-18 % below
+Measured model figures (ny = 32; the depth mean takes the wall function's log
+law in the wall cell, as the log-law mean does): U_m is 5.1 % (damped lid) /
+4.3 % (symmetry) above the log-law mean; the U profile is within 2.0 % of the
+log law below 0.2 h. The excess is the standard k-epsilon model's wake:
+an independent continuous solution of the same 1DV equations (scipy
+solve_bvp, test_agrees_with_continuous_model) gives U_m +4.8 % (damped) /
++4.0 % (symmetry) at the same y_1 (+4.4 to +4.8 % for y_1 = 0.3-1.2 mm), and
+the finite-volume profile is within 1.5 % of it; the remaining +0.35 points
+are the near-wall discretisation error of a uniform grid (the second cell is
+as thick as the wall cell), which does not shrink when ny is doubled because
+y_1 halves with it. In the outer flow the model's nu_t is 15-18 % below
 kappa u* y (1 - y/h); near the bed its local slope tends to the model's own
 kappa, kappa^2 = (C2 - C1) sigma_eps sqrt(C_mu), kappa = 0.433, as it must.
 """
@@ -49,8 +51,10 @@ def symmetric():
 
 
 def mean_ratio(grid, config, state):
+    # the wall cell counts with the log law of the wall function, as in the formula
     u_star = config.shear_velocity
-    return diagnostics.depth_mean_velocity(grid, state.U) / diagnostics.log_law_depth_mean(u_star, DEPTH, KS)
+    return (diagnostics.depth_mean_velocity(grid, state.U, config)
+            / diagnostics.log_law_depth_mean(u_star, DEPTH, KS))
 
 
 def test_bed_shear_velocity_is_sqrt_ghi(damped):
@@ -62,7 +66,7 @@ def test_bed_shear_velocity_is_sqrt_ghi(damped):
 
 @pytest.mark.parametrize("surface", ["damped", "symmetry"])
 def test_depth_mean_velocity_near_log_law(surface, damped, symmetric):
-    # Measured +5.4 % (damped) / +4.5 % (symmetry); 6 % bounds both and fails
+    # Measured +5.1 % (damped) / +4.3 % (symmetry); 6 % bounds both and fails
     # for a wrong wall function or closure (the paper's misprinted C2/C3 swap,
     # or linear face interpolation near the wall, gives +7 % and more).
     grid, config, state = damped if surface == "damped" else symmetric
@@ -71,12 +75,12 @@ def test_depth_mean_velocity_near_log_law(surface, damped, symmetric):
 
 
 def test_depth_mean_velocity_within_five_percent_with_symmetry_lid(symmetric):
-    # The brief's 5 %: met with the symmetry lid (+4.5 %).
+    # The brief's 5 %: met with the symmetry lid (+4.3 %).
     assert abs(mean_ratio(*symmetric) - 1.0) < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="damped lid: U_m is 5.4 % above the log-law mean; the "
-                                       "continuous k-epsilon model itself gives 4.9 %")
+@pytest.mark.xfail(strict=True, reason="damped lid: U_m is 5.1 % above the log-law mean on the "
+                                       "uniform ny = 32 grid; the continuous k-epsilon model gives 4.8 %")
 def test_depth_mean_velocity_within_five_percent_with_damped_lid(damped):
     assert abs(mean_ratio(*damped) - 1.0) < 0.05
 
@@ -209,3 +213,33 @@ def test_clearwater_json():
     assert set(prof) == {"y", "U", "k", "eps", "nu_t", "reynolds_stress"}
     assert all(len(v) == 24 for v in prof.values())
     assert 1.0 < out["U_mean"] / out["U_mean_log_law"] < 1.08
+
+
+@pytest.mark.parametrize("stretching", [1.0, 1.2])
+def test_eps_diffusion_is_exact_in_a_log_layer_on_stretched_grids(stretching):
+    """In a log layer (k uniform, eps = u*^3/(kappa y), nu_t = C_mu k^2/eps linear in y)
+    the discrete eps diffusion d/dy((nu + nu_t/sigma_eps) d eps/dy) of every interior cell
+    equals the exact flux difference over the cell. The power-law face gradient is exact
+    for eps ~ 1/y; the diffusivity must then be the face value, which the plain average of
+    the two cells is only midway between their centres (on a stretched grid the eps
+    diffusion is then 6 % off next to the wall, and a wall cell with thinner cells above starves the eps flux). Measured
+    error: the O(dt) of one implicit step, 3e-5; without the face
+    interpolation it is 6 % on the stretched grid."""
+    grid = Grid(length_x=1.0, nx=1, depth=DEPTH, ny=16, stretching=stretching)
+    config = FlowConfig(slope=SLOPE, depth=DEPTH, roughness=KS)
+    model = FlowModel(grid, config)
+    c = config.constants
+    us, kappa = config.shear_velocity, c.kappa
+    y = grid.y_centres[:, None]
+    k = np.full_like(y, us**2 / np.sqrt(c.C_mu))
+    eps = us**3 / (kappa * y)
+    nu_t = eddy_viscosity(k, eps, c)
+    dt = 1e-8
+    zero = np.zeros_like(eps)
+    new = model._scalar_step(eps, nu_t, c.sigma_eps, zero, zero, dt, zero, np.zeros((grid.ny + 1, 1)),
+                             bottom_value=eps[0], top_value=None, power_law=True)
+    rate = (new - eps)[:, 0] / dt
+    yf = grid.y_faces[1:-1]  # interior faces
+    flux = -(config.viscosity + c.C_mu * k[0, 0] ** 2 * kappa * yf / us**3 / c.sigma_eps) * us**3 / (kappa * yf**2)
+    exact = (flux[1:] - flux[:-1]) / grid.dy[1:-1]
+    np.testing.assert_allclose(rate[1:-1], exact, rtol=1e-4)
