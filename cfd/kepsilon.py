@@ -32,7 +32,7 @@ import numpy as np
 
 from cfd.config import FlowConfig, KEpsilonConstants
 from cfd.grid import Grid
-from cfd.operators import centre_spacing, shift_x
+from cfd.operators import centre_spacing, log_mean_interior_y_faces, shift_x, to_x_faces
 
 
 def eddy_viscosity(k: np.ndarray, eps: np.ndarray, constants: KEpsilonConstants) -> np.ndarray:
@@ -40,44 +40,71 @@ def eddy_viscosity(k: np.ndarray, eps: np.ndarray, constants: KEpsilonConstants)
     return constants.C_mu * k * k / eps
 
 
-def shear_rate_at_corners(grid: Grid, U: np.ndarray, V: np.ndarray,
-                          dudy_bottom: np.ndarray) -> np.ndarray:
-    """Shear rate dU/dy + dV/dx at the corners (x-face i, y-face j) [1/s], shape (ny + 1, nx).
+def shear_stress_at_corners(grid: Grid, U: np.ndarray, V: np.ndarray, gamma: np.ndarray,
+                            wall_stress: np.ndarray) -> np.ndarray:
+    """Shear stress Gamma (dU/dy + dV/dx) at the corners (x-face i, y-face j) [m2/s2], shape (ny + 1, nx).
+
+    The stress of the momentum equation: at the interior corners the
+    logarithmic mean of the x-face diffusivities (:func:`cfd.operators.log_mean`)
+    times the difference quotients; at the bottom the wall stress of the wall
+    function; 0 at the lid (dU/dy = 0, V = 0).
 
     Parameters
     ----------
     grid : Grid
     U, V : numpy.ndarray
         Staggered velocities, shapes (ny, nx) and (ny + 1, nx).
-    dudy_bottom : numpy.ndarray
-        dU/dy at the bottom face, shape (nx,) (from the wall condition).
-        At the lid dU/dy = 0 and V = 0.
+    gamma : numpy.ndarray
+        Diffusivity nu + nu_t at the cells [m2/s], shape (ny, nx).
+    wall_stress : numpy.ndarray
+        tau_w/rho = u*|u*| at the bottom, shape (nx,) [m2/s2].
     """
     ny, nx = U.shape
-    dudy = np.zeros((ny + 1, nx))
-    dudy[1:-1] = (U[1:] - U[:-1]) / centre_spacing(grid)
-    dudy[0] = dudy_bottom
-    dvdx = (V - shift_x(V, -1)) / grid.dx
-    return dudy + dvdx
+    tau = np.zeros((ny + 1, nx))
+    dvdx = (V[1:-1] - shift_x(V[1:-1], -1)) / grid.dx
+    tau[1:-1] = log_mean_interior_y_faces(to_x_faces(gamma)) * ((U[1:] - U[:-1]) / centre_spacing(grid) + dvdx)
+    tau[0] = wall_stress
+    return tau
 
 
-def strain_rate_squared(grid: Grid, U: np.ndarray, V: np.ndarray,
-                        dudy_bottom: np.ndarray) -> np.ndarray:
+def strain_rate_squared(grid: Grid, U: np.ndarray, V: np.ndarray, gamma: np.ndarray,
+                        wall_stress: np.ndarray) -> np.ndarray:
     """2 (dU/dx)^2 + 2 (dV/dy)^2 + (dU/dy + dV/dx)^2 at the cells [1/s2], shape (ny, nx).
 
-    The squared shear rate is averaged over the four corners of each cell.
+    The shear rate at the mid-height of a cell, on its two x-faces, is the
+    mean of the corner stresses below and above (:func:`shear_stress_at_corners`)
+    divided by the diffusivity there,
+
+        S_c = (tau_s + tau_n) / (2 Gamma_c),
+
+    and its square is averaged over the two x-faces. The centre lies midway
+    between its faces, so the mean is the linear interpolation of the stress:
+    S_c is exact wherever the stress is linear across the cell, whatever the
+    profile of Gamma, as in steady uniform flow, tau = u*^2 (1 - y/h). In a
+    log layer it gives P_k = eps at the cell centre, the equilibrium of the
+    k equation. Where Gamma varies smoothly, S_c tends to the centred mean of
+    the two corner rates (second order). The average of the squared corner
+    rates it replaces is not exact for a log profile next to the wall: on a
+    uniform grid the corner rates of the second cell are ln(3)/(2 y_1) and
+    ln(5/3)/(2 y_1) (times u*/kappa) against 1/(3 y_1) at its centre, and their
+    mean square puts P_k there 65 % high.
     """
     dudx = (shift_x(U, 1) - U) / grid.dx
     dvdy = (V[1:] - V[:-1]) / grid.dy[:, None]
-    g2 = shear_rate_at_corners(grid, U, V, dudy_bottom) ** 2
-    g2_faces = 0.5 * (g2 + shift_x(g2, 1))  # at the y-faces above the cell centres
-    return 2.0 * dudx**2 + 2.0 * dvdy**2 + 0.5 * (g2_faces[1:] + g2_faces[:-1])
+    tau = shear_stress_at_corners(grid, U, V, gamma, wall_stress)
+    rate = 0.5 * (tau[1:] + tau[:-1]) / to_x_faces(gamma)  # at the x-faces, mid-height of the cells
+    rate2 = rate * rate
+    return 2.0 * dudx**2 + 2.0 * dvdy**2 + 0.5 * (rate2 + shift_x(rate2, 1))
 
 
-def shear_production(grid: Grid, U: np.ndarray, V: np.ndarray, nu_t: np.ndarray,
-                     dudy_bottom: np.ndarray) -> np.ndarray:
-    """Shear production P_k = nu_t [2 U_x^2 + 2 V_y^2 + (U_y + V_x)^2] [m2/s3], shape (ny, nx)."""
-    return nu_t * strain_rate_squared(grid, U, V, dudy_bottom)
+def shear_production(grid: Grid, U: np.ndarray, V: np.ndarray, nu_t: np.ndarray, viscosity: float,
+                     wall_stress: np.ndarray) -> np.ndarray:
+    """Shear production P_k = nu_t [2 U_x^2 + 2 V_y^2 + (U_y + V_x)^2] [m2/s3], shape (ny, nx).
+
+    The shear rate is that of the stress Gamma (U_y + V_x), Gamma = nu + nu_t,
+    at the cell centre (:func:`strain_rate_squared`).
+    """
+    return nu_t * strain_rate_squared(grid, U, V, viscosity + nu_t, wall_stress)
 
 
 def concentration_gradient(grid: Grid, C: np.ndarray) -> np.ndarray:

@@ -149,3 +149,26 @@ def power_law_gradient_weight(heights: np.ndarray, face_heights: np.ndarray, phi
     power = n * a * (face_heights / ya) ** n / face_heights
     weight = np.where(flat, (yb - ya) / (face_heights * log_y), power / linear)
     return np.clip(weight, *bounds)
+
+
+def inverse_square_cell_mean_ratio(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Cell mean over centre value of a field ~ 1/y^2: y_c^2/(y_s y_n), y_c = (y_s + y_n)/2.
+
+    A cell between the heights y_s > 0 and y_n above the wall holds the mean
+    (1/dy) int 1/y^2 dy = 1/(y_s y_n) of 1/y^2, against 1/y_c^2 at its centre.
+    The sources of the eps equation, (eps/k)(C_1eps P_k - C_2eps eps), go
+    as 1/y^2 in a log layer (k uniform, eps and P_k ~ 1/y), while the
+    exact face fluxes of its diffusion term (power-law gradient, face nu_t)
+    give the cell mean of that term; the centre values times this ratio are
+    the cell mean of the sources, so that the discrete eps equation is the
+    cell mean of the continuous one there. The ratio is 9/8 in the second
+    cell of a uniform grid, 25/24 in the third, and 1 + dy^2/(4 y_s y_n) -> 1
+    away from the wall (second order for any smooth source).
+
+    Parameters
+    ----------
+    lower, upper : numpy.ndarray
+        Heights above the wall of the lower and upper faces of the cells [m], lower > 0.
+    """
+    centre = 0.5 * (lower + upper)
+    return centre * centre / (lower * upper)

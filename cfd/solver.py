@@ -29,6 +29,14 @@ One step of length dt (finite volumes on the staggered grid of
    exact for eps ~ 1/y, see :func:`cfd.operators.power_law_gradient_weight`,
    times nu_t interpolated linearly to the face, so that the eps flux is exact
    in a log layer on any grid),
+   P_k from the shear rate at the cell centre of the momentum equation's
+   stresses (exact for the linear stress of uniform flow, so P_k = eps at
+   the centre in a log layer, see :func:`cfd.kepsilon.strain_rate_squared`),
+   the eps sources taken as cell means, the centre values times the cell
+   mean of 1/y^2 over its centre value (exact in a log layer, where they go
+   as 1/y^2, and consistent with the exact diffusion fluxes, which give the
+   cell mean of the diffusion term; see
+   :func:`cfd.operators.inverse_square_cell_mean_ratio`),
    the sources split positively (implicit sinks), k_1 and eps_1 of
    the wall function imposed in the first cell, eps_surf (damped lid) at the
    lid face; floors keep k and eps positive and the turbulence length scale
@@ -54,8 +62,8 @@ from cfd.config import FlowConfig
 from cfd.grid import Grid
 from cfd.kepsilon import buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
 from cfd.linalg import PoissonSolver, solve_tridiagonal
-from cfd.operators import (centre_spacing, divergence, log_mean_interior_y_faces,
-                           power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
+from cfd.operators import (centre_spacing, divergence, inverse_square_cell_mean_ratio,
+                           log_mean_interior_y_faces, power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
                            upwind_advection_cells, upwind_advection_u, upwind_advection_v)
 from cfd.state import FlowState, Sources
 
@@ -117,6 +125,10 @@ class FlowModel:
         self._face_heights = (grid.y_faces[1:-1] - grid.y_bottom)[:, None]
         # weight of the upper cell in the linear interpolation of a cell field to the face
         self._face_weight = (self._face_heights - self._heights[:-1]) / self._dyc
+        # cell mean over centre value of the eps sources (1 in the wall cell, which is Dirichlet)
+        wall_heights = (grid.y_faces - grid.y_bottom)[:, None]
+        self._eps_source_weight = np.ones((grid.ny, 1))
+        self._eps_source_weight[1:] = inverse_square_cell_mean_ratio(wall_heights[1:-1], wall_heights[2:])
         self._two_d = grid.nx > 1
         self._poisson = PoissonSolver(grid) if self._two_d else None
         h_domain = grid.depth - grid.y_bottom
@@ -241,10 +253,11 @@ class FlowModel:
 
         # 3. turbulence
         u_star = self.wall_shear_velocity(U_new[0])
-        dudy_wall = boundary.wall_velocity_gradient(u_star, self._y1, c.kappa)
-        P_k = shear_production(grid, U_new, V_new, nu_t, dudy_wall)
+        P_k = shear_production(grid, U_new, V_new, nu_t, nu, u_star * np.abs(u_star))
         G = buoyant_production(grid, sources.C, nu_t, cfg)
         k_exp, k_imp, e_exp, e_imp = turbulence_source_split(s.k, s.eps, P_k, G, sources.S_k, c)
+        e_exp = e_exp * self._eps_source_weight
+        e_imp = e_imp * self._eps_source_weight
         k_wall, eps_wall = boundary.wall_turbulence(u_star, self._y1, c)
         k_wall = np.maximum(k_wall, K_FLOOR)
         k_new = self._scalar_step(s.k, nu_t, c.sigma_k, k_exp, k_imp, dt, U_new, V_new,

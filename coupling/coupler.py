@@ -31,10 +31,22 @@ fluctuations of its grains from its own random stream (seeded with the rank), so
 grains on different ranks are not given the same draws; the held eddy of a grain that
 moved to another rank goes with it (``coupling.handover``).
 
-Timing. ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in the DEM
-(``run N``), in the exchange (reading the grains, interpolation, fluctuations, drag,
-projection, reduction over the ranks, source averaging) and in the fluid step, with
-``time.perf_counter`` (a few calls per interval, negligible).
+Overlap (``run.overlap``, serial runs). Steps 5 and 6 use only what steps 1-3 read and
+computed, never the engine, so a worker thread does them while LIGGGHTS runs step 4 in
+the calling thread (ctypes releases the GIL for the duration of the C call; the switch
+interval of the interpreter is lowered so that the calling thread gets the GIL back
+within 50 us when LIGGGHTS returns). The fluid fields of the next interpolation are
+computed there too. The order of every floating-point operation is that of the
+sequential step: the results are bit-identical (``tests/test_coupling.py``). On several
+MPI ranks every core runs a rank, and the reductions of step 5 would meet LIGGGHTS'
+own on the same communicator, so there the step is sequential.
+
+Timing. ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in the calling
+thread in the DEM (``run N``), in the exchange (reading the grains, interpolation,
+fluctuations, drag, and without overlap projection, reduction over the ranks, source
+averaging) and in the fluid step; ``Coupler.concurrent_timings`` the exchange and fluid
+work of the worker thread. Measured with ``time.perf_counter`` (a few calls per
+interval, negligible).
 """
 
 from __future__ import annotations

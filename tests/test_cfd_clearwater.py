@@ -5,16 +5,20 @@ k_s = 0.005 m, u* = sqrt(g h i_b) = 0.1064 m/s. Default grid: ny = 32 uniform
 cells, first cell centre y_1 = 0.60 mm above the bed (> k_s/30 = 0.17 mm).
 
 Measured model figures (ny = 32; the depth mean takes the wall function's log
-law in the wall cell, as the log-law mean does): U_m is 5.1 % (damped lid) /
-4.3 % (symmetry) above the log-law mean; the U profile is within 2.0 % of the
+law in the wall cell, as the log-law mean does): U_m is 4.7 % (damped lid) /
+3.9 % (symmetry) above the log-law mean; the U profile is within 2.2 % of the
 log law below 0.2 h. The excess is the standard k-epsilon model's wake:
 an independent continuous solution of the same 1DV equations (scipy
 solve_bvp, test_agrees_with_continuous_model) gives U_m +4.8 % (damped) /
-+4.0 % (symmetry) at the same y_1 (+4.4 to +4.8 % for y_1 = 0.3-1.2 mm), and
-the finite-volume profile is within 1.5 % of it; the remaining +0.35 points
-are the near-wall discretisation error of a uniform grid (the second cell is
-as thick as the wall cell), which does not shrink when ny is doubled because
-y_1 halves with it. In the outer flow the model's nu_t is 15-18 % below
++3.95 % (symmetry) at the same y_1 (+4.4 to +4.8 % for y_1 = 0.3-1.2 mm), and
+the finite-volume profile is within 0.13 % of it. On uniform grids
+ny = 16-64 the finite-volume U_m is 0.07-0.16 points below the continuous
+model at the same y_1 (the unrefined link between y_1 and the second
+centre); this needs P_k at the cell centre from the stresses and the eps
+sources as cell means (test_k_and_eps_sources_are_exact_in_a_log_layer):
+without them the second cell has k 18 % and eps 32 % high at every ny, and
+U_m drifts from -0.5 to +1.0 points off the continuous model for
+ny = 16-64. In the outer flow the model's nu_t is 15-18 % below
 kappa u* y (1 - y/h); near the bed its local slope tends to the model's own
 kappa, kappa^2 = (C2 - C1) sigma_eps sqrt(C_mu), kappa = 0.433, as it must.
 """
@@ -27,8 +31,10 @@ import pytest
 from cfd import diagnostics
 from cfd.config import FlowConfig
 from cfd.grid import Grid
-from cfd.kepsilon import eddy_viscosity
+from cfd.kepsilon import eddy_viscosity, strain_rate_squared
+from cfd.operators import log_mean
 from cfd.solver import FlowModel
+from cfd.state import FlowState
 
 SLOPE, DEPTH, KS = 0.03, 0.0385, 0.005
 
@@ -66,7 +72,7 @@ def test_bed_shear_velocity_is_sqrt_ghi(damped):
 
 @pytest.mark.parametrize("surface", ["damped", "symmetry"])
 def test_depth_mean_velocity_near_log_law(surface, damped, symmetric):
-    # Measured +5.1 % (damped) / +4.3 % (symmetry); 6 % bounds both and fails
+    # Measured +4.7 % (damped) / +3.9 % (symmetry); 6 % bounds both and fails
     # for a wrong wall function or closure (the paper's misprinted C2/C3 swap,
     # or linear face interpolation near the wall, gives +7 % and more).
     grid, config, state = damped if surface == "damped" else symmetric
@@ -75,18 +81,18 @@ def test_depth_mean_velocity_near_log_law(surface, damped, symmetric):
 
 
 def test_depth_mean_velocity_within_five_percent_with_symmetry_lid(symmetric):
-    # The brief's 5 %: met with the symmetry lid (+4.3 %).
+    # The brief's 5 %: met with the symmetry lid (+3.9 %).
     assert abs(mean_ratio(*symmetric) - 1.0) < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="damped lid: U_m is 5.1 % above the log-law mean on the "
-                                       "uniform ny = 32 grid; the continuous k-epsilon model gives 4.8 %")
 def test_depth_mean_velocity_within_five_percent_with_damped_lid(damped):
+    # Measured +4.7 %; the continuous k-epsilon model gives +4.8 % at this y_1
+    # (+4.4 to +4.8 % for y_1 = 0.3-1.2 mm): the margin is the model's, not the grid's.
     assert abs(mean_ratio(*damped) - 1.0) < 0.05
 
 
 def test_log_law_below_fifth_of_depth(damped):
-    # 3 % asked; measured 2.0 %. The first cell is on the log law by
+    # 3 % asked; measured 2.2 % (continuous model 2.3 %). The first cell is on the log law by
     # construction of the wall function (checked to 1e-6).
     grid, config, state = damped
     y = grid.y_centres
@@ -142,10 +148,10 @@ def test_agrees_with_continuous_model(surface, damped, symmetric):
     y, U_exact = continuous_solution(grid.y_centres[0], surface)
     yc = grid.y_centres
     ratio = state.U[:, 0] / np.interp(yc, y, U_exact)
-    # Near-wall discretisation error of the wall-function grid: measured
-    # 1.4 % (first interior cells), 0.7 % in the outer flow.
-    assert np.max(np.abs(ratio - 1.0)) < 0.02
-    assert np.max(np.abs(ratio[yc > 0.2 * DEPTH] - 1.0)) < 0.01
+    # Measured 0.13 % (0.12 % above 0.2 h). Without P_k at the cell centre
+    # and the cell-mean eps sources: 1.4 % (second cell), 0.65 % above 0.2 h.
+    assert np.max(np.abs(ratio - 1.0)) < 0.005
+    assert np.max(np.abs(ratio[yc > 0.2 * DEPTH] - 1.0)) < 0.003
 
 
 def test_reynolds_stress_linear_and_momentum_balance(damped):
@@ -183,7 +189,7 @@ def test_k_decreases_upward_and_surface_damping(damped, symmetric):
 
 def test_grid_independence():
     # Doubling ny (32 -> 64 uniform; y_1 0.60 -> 0.30 mm) changes U_m < 1 %
-    # (measured 0.16 %).
+    # (measured -0.48 %; the continuous model itself changes by -0.33 % with y_1).
     grid, config, coarse = steady(ny=32)
     grid2, _, fine = steady(ny=64)
     um1 = diagnostics.depth_mean_velocity(grid, coarse.U)
@@ -243,3 +249,61 @@ def test_eps_diffusion_is_exact_in_a_log_layer_on_stretched_grids(stretching):
     flux = -(config.viscosity + c.C_mu * k[0, 0] ** 2 * kappa * yf / us**3 / c.sigma_eps) * us**3 / (kappa * yf**2)
     exact = (flux[1:] - flux[:-1]) / grid.dy[1:-1]
     np.testing.assert_allclose(rate[1:-1], exact, rtol=1e-4)
+
+
+@pytest.mark.parametrize("stretching", [1.0, 1.2])
+def test_k_and_eps_sources_are_exact_in_a_log_layer(stretching):
+    """In a log layer (U = (u*/kappa) ln(30 y/k_s), k uniform, eps = u*^3/(kappa y)) one
+    step of the solver changes k and eps at the rates of the continuous equations,
+    averaged over each cell: k not at all (no diffusion, P_k = eps at every height), eps
+    by the exact diffusion flux difference plus the cell mean of
+    (eps/k)(C_1eps - C_2eps) eps ~ 1/y^2. This needs P_k from the shear rate at the cell
+    centre (the mean of the squared corner rates puts it 65 % high in the second cell of
+    a uniform grid) and the eps sources as cell means (their centre values are 1/9 short
+    in the second cell of a uniform grid, against the cell-mean diffusion). Viscosity
+    negligible (1e-12 m2/s), so that the log layer is the wall function's own; wall and
+    lid cells excluded (Dirichlet, and tau = 0 at the lid; symmetry lid, so that
+    the lid value of the damped lid does not leak into the rates). Measured error: the O(dt) of
+    one implicit step, < 1e-5 of eps for k and of the source for eps."""
+    grid = Grid(length_x=1.0, nx=1, depth=DEPTH, ny=16, stretching=stretching)
+    config = FlowConfig(slope=SLOPE, depth=DEPTH, roughness=KS, viscosity=1e-12, surface="symmetry")
+    c = config.constants
+    us, kappa = config.shear_velocity, c.kappa
+    y = grid.y_centres[:, None]
+    k = np.full_like(y, us**2 / np.sqrt(c.C_mu))
+    eps = us**3 / (kappa * y)
+    U = diagnostics.log_law_velocity(y, us, KS)
+    state = FlowState(U=U, V=np.zeros((grid.ny + 1, 1)), k=k, eps=eps, P=np.zeros_like(U), time=0.0)
+    dt = 1e-8
+    new = FlowModel(grid, config, state).advance(dt)
+    inner = slice(1, -1)
+    rate_k = (new.k - k)[inner, 0] / dt
+    assert np.max(np.abs(rate_k) / eps[inner, 0]) < 1e-4
+    rate_eps = (new.eps - eps)[inner, 0] / dt
+    ys, yn = grid.y_faces[1:-2], grid.y_faces[2:-1]  # lower and upper faces of the inner cells
+
+    def flux(yf):
+        return -(config.viscosity + kappa * us * yf / c.sigma_eps) * us**3 / (kappa * yf**2)
+
+    diffusion = (flux(yn) - flux(ys)) / (yn - ys)
+    source = -(c.C2 - c.C1) * np.sqrt(c.C_mu) * us**4 / (kappa**2 * ys * yn)
+    err = np.abs(rate_eps - diffusion - source) / np.abs(source)
+    assert np.max(err) < 1e-4
+
+
+def test_centre_shear_rate_is_exact_for_a_linear_stress():
+    """Steady uniform flow has the stress u*^2 (1 - y/h) whatever the diffusivity. With U
+    from that stress through the momentum equation's face diffusivity (log mean), the
+    shear rate of P_k at every cell centre is the stress there over the cell's
+    diffusivity, for any positive diffusivity profile, on a stretched grid too, and in
+    the wall and lid cells."""
+    grid = Grid(length_x=1.0, nx=1, depth=DEPTH, ny=16, stretching=1.2)
+    rng = np.random.default_rng(3)
+    gamma = 1e-6 + 1e-4 * rng.uniform(0.2, 1.0, (grid.ny, 1))
+    us = 0.1
+    tau = us**2 * (1.0 - grid.y_faces / DEPTH)
+    jumps = tau[1:-1] * np.diff(grid.y_centres) / log_mean(gamma[:-1, 0], gamma[1:, 0])
+    U = (1.0 + np.concatenate([[0.0], np.cumsum(jumps)]))[:, None]
+    s2 = strain_rate_squared(grid, U, np.zeros((grid.ny + 1, 1)), gamma, np.array([us**2]))
+    exact = (us**2 * (1.0 - grid.y_centres / DEPTH) / gamma[:, 0]) ** 2
+    np.testing.assert_allclose(s2[:, 0], exact, rtol=1e-12)

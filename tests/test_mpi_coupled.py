@@ -14,10 +14,12 @@ Tolerances and why:
 - the fluid's x-averaged U(y), over the measured phase: within 5 % of U_mean at every
   height (seen: up to 2.5 %; seed-to-seed on one rank: 1 %); U_mean within 3 %.
 - grain statistics from the reduced sums: mean grain elevation within 0.2 d and the
-  grain-weighted mean u_p within 8 % (seen: 0.1 d and 4 %); mean hop height within
-  30 % (about 150 hops each; seen 12 %). The hop height also checks the hand-over of the
-  hop tracker between ranks: without it, hops crossing a subdomain face were cut and
-  H_mean came out less than half the serial value.
+  grain-weighted mean u_p within 8 % (seen: 0.1 d and 4 %); the mean hop height of the
+  2-rank run between 0.6 and 1.6 times the serial one: it varies that much from seed to
+  seed on one rank (a few hundred hops of a skewed distribution; seeds 1-4 gave 8.3-12.3
+  mm, ratios 0.68-1.48). The hop height also checks the hand-over of the hop tracker
+  between ranks: without it, hops crossing a subdomain face were cut and H_mean came out
+  less than half the serial value.
 - the grain count is exact, and the momentum exchanged between the phases balances to
   round-off on both (momentum_exchange_error <= 1e-10).
 """
@@ -141,4 +143,4 @@ def test_profiles_statistically_consistent(runs):
                for r in runs]
     assert u_grain[1] == pytest.approx(u_grain[0], rel=0.08)
     assert serial["n_hops"] > 50 and parallel["n_hops"] > 50
-    assert parallel["H_mean"] == pytest.approx(serial["H_mean"], rel=0.3)
+    assert 0.6 <= parallel["H_mean"] / serial["H_mean"] <= 1.6, (serial["H_mean"], parallel["H_mean"])
