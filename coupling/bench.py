@@ -14,10 +14,14 @@ order DEM, coupled, coupled, DEM, ..., so that a change of the machine's load or
 bed during the measurement falls on both alike. Reported:
 grain-steps per second (grains = every atom LIGGGHTS holds, the frozen bed included,
 since the engine pays for those too; the mobile count is given alongside), the ratio
-coupled / DEM-alone of the wall time per grain-step, and the split of the coupled wall
+coupled / DEM-alone of the wall time per grain-step (the median over the adjacent pairs of
+blocks, so that a hiccup of this virtual machine during one block does not decide it;
+the ratio of the totals and every block's ratio are given beside it), the cost per
+grain-step (the median block), and the split of the coupled wall
 time between DEM, exchange, fluid, statistics and output (``Coupler.timings`` and timers
 around the statistics and output calls). With ``run.overlap`` (the default for serial
-runs) a worker thread projects the sources and advances the fluid while LIGGGHTS runs:
+runs) a worker thread projects the sources, advances the fluid and records the statistics
+of the interval's sample (``Coupler.add_interval_hook``) while LIGGGHTS runs:
 that work costs no wall time and is reported apart, as ``concurrent_s``; the split
 counts only the calling thread (the DEM included), and ``other`` holds what it waited
 for the worker beyond the DEM.
@@ -63,7 +67,7 @@ SCALING_GRAINS = (1_000, 10_000, 50_000)
 RANKS_GRAINS = 23_000  # comfortably above 20 000 after the builder's yield
 
 # simulated time of each measurement [s] and the settling time of the erodible beds [s]
-FULL = {"default_time": 0.5, "scaling_time": 0.1, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 4}
+FULL = {"default_time": 2.0, "scaling_time": 0.12, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 6}
 QUICK = {"default_time": 0.02, "scaling_time": 0.01, "ranks_time": 0.01, "settle_time": 0.01, "blocks": 2}
 QUICK_SCALING_GRAINS = (300, 600)
 QUICK_RANKS_GRAINS = 600
@@ -137,6 +141,17 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                                        grain_volume=case.particles.volume,
                                        near_bed=c.bed_facts.crest_level - c.dem.y_origin + 0.75 * d)
             out = RunFile(workdir / "run.h5") if rank == 0 else None
+            last_q = [0.0]
+            recording = [False]
+
+            def record(cc) -> None:  # as bedload run's interval hook (Run._record_sample)
+                s = cc.sample
+                last_q[0] = q = float(cc.allreduce(np.array([stats.transport_rate(s.u)]))[0])
+                if recording[0]:
+                    stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=cc.concentration.mean(axis=1),
+                                 comm=comm)
+
+            c.add_interval_hook(record)
             build_wall = clock() - t_build
             for _ in range(5):  # setup run, drag in the hook, grains under way
                 c.step()
@@ -150,7 +165,10 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                 c.timings[key] = 0.0
             for key in c.concurrent_timings:
                 c.concurrent_timings[key] = 0.0
-            dem_wall = coupled_wall = stats_wall = output_wall = 0.0
+            recording[0] = True
+            output_wall = 0.0
+            dem_blocks: list[float] = []
+            coupled_blocks: list[float] = []
             snapshots = 0
             def dem_alone_block() -> float:
                 _barrier(comm)
@@ -162,27 +180,21 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                 c._dem_time0 += per_block * steps * case.dem.timestep
                 return clock() - t0
 
-            def coupled_block() -> tuple[float, float, float]:
+            def coupled_block() -> tuple[float, float]:
                 nonlocal snapshots
-                stats_s = output_s = 0.0
+                output_s = 0.0
                 t0 = clock()
                 for _ in range(per_block):
                     c.step()
-                    ts = clock()
-                    s = c.sample
-                    q = float(c.allreduce(np.array([stats.transport_rate(s.u)]))[0])
-                    stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
-                                 comm=comm)
                     to = clock()
-                    stats_s += to - ts
                     if c.intervals % profile_every == 0:
-                        _record_profile(c, out, q)
+                        _record_profile(c, out, last_q[0])
                     if c.intervals % snapshot_every == 0:
                         _snapshot(c, out, snapshots, comm)
                         snapshots += 1
                     output_s += clock() - to
                 _barrier(comm)
-                return clock() - t0, stats_s, output_s
+                return clock() - t0, output_s
 
             # blocks in the order DEM, coupled, coupled, DEM, DEM, ... (ABBA): a cost that
             # drifts linearly in time (the bed evolving, the machine's load) falls on both
@@ -190,21 +202,22 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             for block in range(blocks):
                 first_dem = block % 2 == 0
                 if first_dem:
-                    dem_wall += dem_alone_block()
-                wall, stats_s, output_s = coupled_block()
-                coupled_wall += wall
-                stats_wall += stats_s
+                    dem_blocks.append(dem_alone_block())
+                wall, output_s = coupled_block()
+                coupled_blocks.append(wall)
                 output_wall += output_s
                 if not first_dem:
-                    dem_wall += dem_alone_block()
+                    dem_blocks.append(dem_alone_block())
+            dem_wall, coupled_wall = sum(dem_blocks), sum(coupled_blocks)
             if out is not None:
                 out.close()
             intervals = blocks * per_block
             grain_steps = natoms * steps * intervals
             timings = dict(c.timings)
-            concurrent = dict(c.concurrent_timings)
+            concurrent = {"exchange": c.concurrent_timings["exchange"], "fluid": c.concurrent_timings["fluid"],
+                          "statistics": c.concurrent_timings["hooks"]}
         split = {"dem": timings["dem"], "exchange": timings["exchange"], "fluid": timings["fluid"],
-                 "statistics": stats_wall, "output": output_wall}
+                 "statistics": timings["hooks"], "output": output_wall}
         accounted = sum(split.values())
         split["other"] = max(coupled_wall - accounted, 0.0)
         return {
@@ -217,9 +230,14 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             "dem_grain_steps_per_s": grain_steps / dem_wall,
             "coupled_grain_steps_per_s": grain_steps / coupled_wall,
             "dem_mobile_grain_steps_per_s": n_mobile * steps * intervals / dem_wall,
-            "coupled_over_dem": coupled_wall / dem_wall,
-            "dem_us_per_grain_step": 1e6 * dem_wall / grain_steps,
-            "coupled_us_per_grain_step": 1e6 * coupled_wall / grain_steps,
+            # the median over the adjacent pairs of blocks: a hiccup of the (virtual) machine
+            # during one block does not decide the figure; the ratio of the totals beside it
+            "coupled_over_dem": float(np.median(np.array(coupled_blocks) / np.array(dem_blocks))),
+            "coupled_over_dem_total": coupled_wall / dem_wall,
+            "block_ratios": [c / d for c, d in zip(coupled_blocks, dem_blocks)],
+            # per grain-step: the median block, for the same reason
+            "dem_us_per_grain_step": 1e6 * float(np.median(dem_blocks)) * blocks / grain_steps,
+            "coupled_us_per_grain_step": 1e6 * float(np.median(coupled_blocks)) * blocks / grain_steps,
             "coupled_wall_per_sim_s": coupled_wall / (intervals * c.interval),
             "time_split_s": split,
             "time_split": {k: v / coupled_wall for k, v in split.items()},

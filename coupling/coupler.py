@@ -70,7 +70,7 @@ from .case import Case
 from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from .dispersion import EddyDispersion, particle_turbulence_source
 from .drag import drag_force
-from .exchange import interpolate_fields, project_to_cells
+from .exchange import interpolate_stack, project_to_cells
 from .handover import hand_over
 from .liggghts import Liggghts
 
@@ -219,7 +219,9 @@ class Coupler:
         # wall time of each part in the calling thread, and the time of the exchange and
         # fluid work that the worker thread did while LIGGGHTS ran (run.overlap)
         self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
-        self.concurrent_timings = {"exchange": 0.0, "fluid": 0.0}
+        self.concurrent_timings = {"exchange": 0.0, "fluid": 0.0, "hooks": 0.0}
+        self.timings["hooks"] = 0.0
+        self._interval_hooks: list = []
         serial = self.comm is None or self.comm.Get_size() == 1
         self._worker = None
         if case.run.overlap and serial:
@@ -256,13 +258,22 @@ class Coupler:
         step (in the overlap with the DEM, see ``run.overlap``), the next interval's
         interpolation only reads them.
         """
+        return dict(self._fluid_fields_cached()[0])
+
+    def _fluid_fields_cached(self) -> tuple[dict, list[str], np.ndarray]:
+        """The fields of the current state, their names and their stack (m, ny * nx)."""
         s = self.flow.state
         cached = self._fields
         if cached is not None and cached[0] is s and cached[1] is self.concentration:
-            return dict(cached[2])
+            return cached[2]
         fields = self._compute_fluid_fields(s)
-        self._fields = (s, self.concentration, fields)
-        return dict(fields)
+        names = list(fields)
+        stack = np.empty((len(names), self.grid.ny * self.grid.nx))
+        for c, name in enumerate(names):
+            stack[c] = fields[name].ravel()
+        stack.setflags(write=False)
+        self._fields = (s, self.concentration, (fields, names, stack))
+        return self._fields[2]
 
     def _compute_fluid_fields(self, s) -> dict[str, np.ndarray]:
         U_c, V_c = cell_velocity(s.U, s.V)
@@ -291,7 +302,8 @@ class Coupler:
         x = pos[:, 0] % case.domain.length_x
         y = pos[:, 1] - self.dem.y_origin
         roughness = self.flow_config.roughness if self.grid.y_bottom == 0.0 else None
-        at = interpolate_fields(self.grid, self.fluid_fields(), x, y, log_law_roughness=roughness)
+        _, names, stack = self._fluid_fields_cached()
+        at = interpolate_stack(self.grid, names, stack, x, y, log_law_roughness=roughness)
         if self.comm is not None and self.comm.Get_size() > 1 and case.dispersion.enabled:
             previous = self.sample.ids if self.sample is not None else np.zeros(0, dtype=np.int64)
             top = max(int(ids.max()) if len(ids) else 0, int(previous.max()) if len(previous) else 0)
@@ -311,12 +323,9 @@ class Coupler:
         if case.coupling.drag_integration == "implicit" and len(ids):
             mass = lmp.atom_array("rmass")[mobile]
             force = implicit_drag(force, u_rel, mass, self._other_forces(ids, vel, mass, old), self.interval)
-        fluct = np.column_stack([u_f, v_f])
-        if case.coupling.two_way and case.dispersion.enabled and len(ids):
-            work = particle_turbulence_source(u_mean_rel[:, :2], fluct, p.diameter, rho, nu, p.drag_law,
-                                              voidage)
-        else:
-            work = np.zeros(len(ids))
+        # the particle turbulence source is needed only for the projection (step 5)
+        turbulence = (u_mean_rel[:, :2], u_f, v_f, voidage) \
+            if case.coupling.two_way and case.dispersion.enabled and len(ids) else None
 
         dt = case.dem.timestep
         n = self.n_steps
@@ -334,13 +343,13 @@ class Coupler:
         if self._worker is not None:
             # steps 5-6 use only what was read before the run: the worker thread does them
             # while LIGGGHTS runs the interval here (ctypes releases the GIL during the call)
-            post = self._worker.submit(self._exchange_and_fluid, x, y, ids, impulse, work,
-                                       self.concurrent_timings)
-            self._timed_dem_run(n, setup)
-            post.result()
+            post = []
+            self._timed_dem_run(n, setup, before_call=lambda: post.append(self._worker.submit(
+                self._after_sample, x, y, ids, impulse, turbulence, self.concurrent_timings)))
+            post[0].result()
         else:
             self._timed_dem_run(n, setup)
-            self._exchange_and_fluid(x, y, ids, impulse, work, self.timings)
+            self._after_sample(x, y, ids, impulse, turbulence, self.timings)
         self.intervals += 1
         self.time = self.intervals * self.interval
         dem_time = self.lmp.timestep * dt - self._dem_time0
@@ -348,10 +357,37 @@ class Coupler:
             raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
         self.timings["exchange"] += t_dem - t_start
 
-    def _timed_dem_run(self, steps: int, setup: bool) -> None:
+    def _timed_dem_run(self, steps: int, setup: bool, before_call=None) -> None:
         t0 = wallclock.perf_counter()
-        self.dem.run(steps, setup=setup)
+        self.dem.run(steps, setup=setup, before_call=before_call)
         self.timings["dem"] += wallclock.perf_counter() - t0
+
+    def add_interval_hook(self, hook) -> None:
+        """Call ``hook(coupler)`` once per interval, after the fluid step and before ``step``
+        returns, with ``coupler.sample`` the grains at the start of the interval.
+
+        With ``run.overlap`` it runs in the worker thread while LIGGGHTS advances the
+        interval: it must not touch the engine (statistics of the sample, say).
+        """
+        self._interval_hooks.append(hook)
+
+    def _after_sample(self, x, y, ids, impulse, turbulence, timings: dict) -> None:
+        """Everything of an interval that needs only the sample: steps 5-6 and the hooks."""
+        t0 = wallclock.perf_counter()
+        if turbulence is None:
+            work = np.zeros(len(ids))
+        else:
+            u_mean_rel, u_f, v_f, voidage = turbulence
+            p, flow = self.case.particles, self.case.flow
+            work = particle_turbulence_source(u_mean_rel, np.column_stack([u_f, v_f]), p.diameter, flow.density,
+                                              flow.viscosity, p.drag_law, voidage)
+        timings["exchange"] += wallclock.perf_counter() - t0
+        self._exchange_and_fluid(x, y, ids, impulse, work, timings)
+        if self._interval_hooks:
+            t0 = wallclock.perf_counter()
+            for hook in self._interval_hooks:
+                hook(self)
+            timings["hooks"] += wallclock.perf_counter() - t0
 
     def _exchange_and_fluid(self, x, y, ids, impulse, work, timings: dict) -> None:
         """DESIGN 5 steps 5-6: project the interval's sources and advance the fluid
@@ -390,7 +426,7 @@ class Coupler:
         self.flow.advance(self.interval, self.sources)
         t_end = clock()
         self._accumulate_budget(rho)
-        self.fluid_fields()  # for the next interval's interpolation
+        self._fluid_fields_cached()  # for the next interval's interpolation
         t = timings
         t["fluid"] += t_end - t_fluid
         t["exchange"] += (t_fluid - t_exchange) + (clock() - t_end)

@@ -331,13 +331,14 @@ class GranularBed:
         return self.lmp.comm.allreduce(value, op=MPI.SUM)
 
     # -- running -----------------------------------------------------------------
-    def run(self, steps: int, setup: bool = False) -> None:
+    def run(self, steps: int, setup: bool = False, before_call=None) -> None:
         """Advance ``steps`` DEM steps; ``setup`` re-runs the setup (needed after creating atoms).
 
         Without setup, velocity-Verlet's first half-kick uses the force of the previous
         step: the drag written now acts (steps - 1/2) steps, the previous one 1/2 step.
+        ``before_call``: see :meth:`Liggghts.command`.
         """
-        self.lmp.command(f"run {int(steps)} pre {'yes' if setup else 'no'} post no")
+        self.lmp.command(f"run {int(steps)} pre {'yes' if setup else 'no'} post no", before_call=before_call)
         self._runs = getattr(self, "_runs", 0) + 1
         if self._runs % LOG_ROTATION_RUNS == 0:
             self.lmp.rotate_logs()

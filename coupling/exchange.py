@@ -357,15 +357,23 @@ def interpolate_fields(grid: Grid, fields: Mapping[str, np.ndarray], x, y,
         Values at the grains, same keys as ``fields`` (new arrays).
     """
     names = list(fields)
+    stack = np.empty((len(names), grid.ny * grid.nx))
+    for c, name in enumerate(names):
+        stack[c] = _check_field(grid, fields[name], name).ravel()
+    return interpolate_stack(grid, names, stack, x, y, log_law_roughness, log_law_fields)
+
+
+def interpolate_stack(grid: Grid, names: list[str], stack: np.ndarray, x, y,
+                      log_law_roughness: float | None = None,
+                      log_law_fields: Iterable[str] = ("U",)) -> dict[str, np.ndarray]:
+    """`interpolate_fields` of fields already stacked: ``stack[c]`` is the flattened
+    (ny * nx) field ``names[c]`` (built once per flow state by the coupler)."""
     corrected = set(log_law_fields) if log_law_roughness is not None else set()
     unknown = corrected - set(names)
     if unknown:
         raise ValueError(f"log_law_fields {sorted(unknown)} are not among the fields {sorted(names)}")
     if not names:
         return {}
-    stack = np.empty((len(names), grid.ny * grid.nx))
-    for c, name in enumerate(names):
-        stack[c] = _check_field(grid, fields[name], name).ravel()
     weights = bilinear_weights(grid, x, y)
     values = weights.apply_columns(stack)
     if corrected:

@@ -216,8 +216,13 @@ class Liggghts:
         self.close()
 
     # -- commands ----------------------------------------------------------------
-    def command(self, line: str) -> None:
-        """Execute one LIGGGHTS command (journalled and flushed first)."""
+    def command(self, line: str, before_call=None) -> None:
+        """Execute one LIGGGHTS command (journalled and flushed first).
+
+        ``before_call``, if given, is called after the journal is written and right
+        before the C call (the coupler starts its worker thread there, so that this
+        thread's last Python work is done when the worker takes the GIL).
+        """
         if not self.handle:
             raise RuntimeError("this LIGGGHTS instance is closed")
         if self._journal:
@@ -226,7 +231,10 @@ class Liggghts:
             # about 0.9 ms per command, 20 % of a 50-step interval of the default case
             self._journal.write(line + "\n")
             self._journal.flush()
-        self.lib.lammps_command(self.handle, line.encode())
+        encoded = line.encode()
+        if before_call is not None:
+            before_call()
+        self.lib.lammps_command(self.handle, encoded)
 
     def rotate_logs(self) -> None:
         """Start the engine log and the journal afresh (they grow by a few lines per

@@ -146,6 +146,7 @@ class Run:
                                                            "facts": ckpt["bed_facts"], "forces": ckpt["dem_forces"]})
             self.coupler.load_state_dict(ckpt["coupler"][self.rank])
         c = self.coupler
+        c.add_interval_hook(self._record_sample)
         d = case.particles.diameter
         self.stats = ParticleStatistics(depth=case.flow.depth, y_low=c.grid.y_bottom - 0.5 * d,
                                         bin_width=d / 4.0, area=case.domain.length_x * case.domain.width,
@@ -219,10 +220,20 @@ class Run:
         q = self.stats.transport_rate(s.u) if s is not None else 0.0
         return float(self.coupler.allreduce(np.array([q]))[0]) if self.comm is not None else q
 
+    def _record_sample(self, c: Coupler) -> None:
+        """Interval hook (``Coupler.add_interval_hook``): transport rate and, when measuring,
+        the statistics of the interval's sample; with ``run.overlap`` this runs while
+        LIGGGHTS advances the interval."""
+        s = c.sample
+        self._q_last = q = self._q_s()
+        if self.measuring:
+            self.stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
+                              comm=self.comm)
+
     def _every_interval(self, sim: Simulation) -> None:
         c = self.coupler
         s = c.sample
-        q = self._q_s()
+        q = self._q_last
         self.phase.q_sum += q
         self.phase.q_n += 1
         speed = float(np.max(np.abs(np.concatenate([s.u, s.v, s.w])))) if s is not None and len(s.u) else 0.0
@@ -242,8 +253,6 @@ class Run:
                 raise StopRun(f"a grain moves at {speed:.3g} m/s (limit {RUNAWAY_SPEED}): the DEM blew up; "
                               "reduce dem.timestep or soften particles.youngs_modulus")
         if self.measuring:
-            self.stats.record(s.ids, s.y, s.u, s.v, q, concentration_profile=c.concentration.mean(axis=1),
-                              comm=self.comm)
             if c.intervals % CONTACT_EVERY == 0:
                 self.stats.record_contacts(c.dem.grain_contacts())
         else:
