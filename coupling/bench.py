@@ -365,7 +365,8 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
         log.info("bench: %s", spec)
         r = run_worker(spec)
         scaling.append({k: r[k] for k in ("grains", "mobile_grains", "dem_us_per_grain_step",
-                                          "coupled_us_per_grain_step", "coupled_over_dem", "dem_grain_steps_per_s",
+                                          "coupled_us_per_grain_step", "coupled_over_dem", "coupled_over_dem_total",
+                                          "dem_grain_steps_per_s",
                                           "coupled_grain_steps_per_s", "time_split", "concurrent_s", "peak_memory_mib",
                                           "build_wall_s", "sim_time", "load_average")})
     # ranks over one
@@ -397,6 +398,8 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
         "dem_grain_steps_per_s": main["dem_grain_steps_per_s"],
         "coupled_grain_steps_per_s": main["coupled_grain_steps_per_s"],
         "coupled_over_dem": main["coupled_over_dem"],
+        "coupled_over_dem_total": main["coupled_over_dem_total"],
+        "block_ratios": main["block_ratios"],
         "time_split": main["time_split"],
         "time_split_s": main["time_split_s"],
         "concurrent_s": main["concurrent_s"],
