@@ -41,6 +41,10 @@ POURED_FRACTION = 0.58
 LOG_ROTATION_RUNS = 2000
 # response time [s] of the viscous damping that stands for the water while a deposit settles
 DEPOSIT_RESPONSE_TIME = 0.05
+# holes of the fixed layer: candidate spacing on the floor [d] and the clearance from every
+# bed grain centre that makes a candidate a hole [d] (GranularBed._fill_holes)
+HOLE_GRID = 0.1
+HOLE_CLEARANCE = 1.02
 
 
 @dataclass(frozen=True)
@@ -167,6 +171,7 @@ class GranularBed:
         self.y_origin = 0.0
         self.inertial_density = particles.inertial_density(fluid.density)
         self.facts: BedFacts | None = None
+        self.holes_filled = 0
         self.rng = np.random.default_rng(self.seed)
 
     # -- building ----------------------------------------------------------------
@@ -187,6 +192,8 @@ class GranularBed:
             n_insert=n_insert, gravity=self.fluid.gravity, settle_steps=steps,
             seed_template=prime_seed(self.seed, 1), seed_distribution=prime_seed(self.seed, 2),
             seed_insert=prime_seed(self.seed, 3)))
+        self._fill_holes()
+        self.lmp.commands(render("bed_freeze"))
         self._model_settings()
         n_deposit = 0
         if self.bed.kind == "erodible":
@@ -274,6 +281,62 @@ class GranularBed:
             "common", skin=self.dem.skin * d, youngs_modulus=p.youngs_modulus, poisson_ratio=p.poisson_ratio,
             restitution=p.restitution, friction=p.friction, dem_timestep=self.dem.timestep,
             y_wall=self.y_wall, thermo_every=self.dem.thermo_every))
+
+    def _fill_holes(self) -> int:
+        """Put a bed grain in every hole of the settled layer that reaches the floor.
+
+        A random settled monolayer leaves a few gaps wider than a grain; a mobile grain
+        that finds one sinks onto the floor, sheltered by the grains around, and in the
+        saltation model never leaves: the transport then drifts down through a run (in
+        case S1, 5 grains of 155 over 20 s). A glued flume bed has no such holes.
+        Candidate centres on the floor (0.5 d above it) on a grid of HOLE_GRID d are
+        tested against every bed grain (periodic in x and z); those that clear all by
+        HOLE_CLEARANCE d are filled, the most spacious first and none closer than that
+        to another. Returns the number filled.
+        """
+        from scipy.spatial import cKDTree
+
+        d = self.particles.diameter
+        L, W = self.domain.length_x, self.domain.width
+        y_floor = self.y_wall + 0.5 * d
+        existing = self._all_positions()
+        holes: list = []
+        if self.rank == 0:
+            step = HOLE_GRID * d
+            gx, gz = np.meshgrid(np.arange(0.5 * step, L, step), np.arange(0.5 * step, W, step), indexing="ij")
+            cand = np.column_stack([gx.ravel(), np.full(gx.size, y_floor), gz.ravel()])
+            clearance = HOLE_CLEARANCE * d
+            box = np.array([L, 1e3, W])  # y is not periodic
+
+            def wrap(points):
+                q = points.copy()
+                q[:, 0] %= L
+                q[:, 2] %= W
+                q[:, 1] -= y_floor - 10.0
+                return np.clip(q, 0.0, np.nextafter(box, 0.0))
+
+            dist = cKDTree(wrap(existing), boxsize=box).query(wrap(cand), k=1)[0]
+            free = np.flatnonzero(dist >= clearance)
+            for i in free[np.argsort(-dist[free], kind="stable")]:
+                p = cand[i]
+                if holes:
+                    sep = np.abs(np.array(holes) - p)
+                    sep[:, 0] = np.minimum(sep[:, 0], L - sep[:, 0])
+                    sep[:, 2] = np.minimum(sep[:, 2], W - sep[:, 2])
+                    if np.min(np.hypot(sep[:, 0], sep[:, 2])) < clearance:
+                        continue
+                holes.append(p)
+            holes = [tuple(float(v) for v in p) for p in holes]
+        if self.lmp.comm is not None:
+            holes = self.lmp.comm.bcast(holes, root=0)
+        for x, y, z in holes:
+            self.lmp.command(f"create_atoms 1 single {x!r} {y!r} {z!r} units box")
+        if holes:
+            self.lmp.command(f"set type 1 diameter {d!r}")
+            self.lmp.command(f"set type 1 density {self.particles.density!r}")
+        log.info("bed: %d hole(s) down to the floor filled", len(holes))
+        self.holes_filled = len(holes)
+        return len(holes)
 
     def _model_settings(self) -> None:
         g_mag, gx, gy = gravity_vector(self.particles, self.fluid)

@@ -219,3 +219,45 @@ def test_missing_library_says_how_to_install(monkeypatch, tmp_path):
     monkeypatch.setenv("LIGGGHTS_LIBRARY", str(tmp_path / "libliggghts.so"))
     with pytest.raises(liggghts.LiggghtsNotFound, match="apt-get install liggghts"):
         liggghts.Liggghts(tmp_path / "log")
+
+
+def _floor_clearance(bed, positions, spacing):
+    """Largest distance from a floor centre (0.5 d up) on a fine grid to the nearest grain
+    centre in ``positions`` (periodic in x and z): over d, a grain fits on the floor there."""
+    from scipy.spatial import cKDTree
+
+    d = bed.particles.diameter
+    L, W = bed.domain.length_x, bed.domain.width
+    y_floor = bed.y_wall + 0.5 * d
+    offset = 0.37 * spacing  # a grid other than the builder's
+    gx, gz = np.meshgrid(np.arange(offset, L, spacing), np.arange(offset, W, spacing), indexing="ij")
+    box = np.array([L, 1e3, W])
+
+    def wrap(p):
+        q = np.array(p, dtype=float)
+        q[:, 0] %= L
+        q[:, 2] %= W
+        q[:, 1] -= y_floor - 10.0
+        return np.clip(q, 0.0, np.nextafter(box, 0.0))
+
+    cand = np.column_stack([gx.ravel(), np.full(gx.size, y_floor), gz.ravel()])
+    return float(cKDTree(wrap(positions), boxsize=box).query(wrap(cand), k=1)[0].max())
+
+
+def test_fixed_bed_has_no_hole_down_to_the_floor(lmp):
+    """A grain that reaches the floor through a hole of the layer is sheltered for good (in
+    the saltation model the transport then drifts down through a run). On a grid finer than
+    and offset from the builder's, no floor centre clears the bed by more than
+    HOLE_CLEARANCE + HOLE_GRID/sqrt(2) (what the builder's grid can miss); without the
+    grains it put into holes, the same check finds room for a grain (> 1.02 d)."""
+    from coupling.dem import HOLE_CLEARANCE, HOLE_GRID
+
+    bed = small_bed(lmp, model="saltation")
+    d = bed.particles.diameter
+    x = lmp.atom_array("x").copy()
+    ids = lmp.atom_array("id").copy()
+    assert bed.holes_filled > 0  # this bed had holes
+    assert _floor_clearance(bed, x, 0.03 * d) < (HOLE_CLEARANCE + HOLE_GRID / math.sqrt(2.0)) * d
+    # the filled holes are the atoms created last
+    without = x[ids <= ids.max() - bed.holes_filled]
+    assert _floor_clearance(bed, without, 0.03 * d) > HOLE_CLEARANCE * d
