@@ -70,7 +70,7 @@ from .case import Case
 from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from .dispersion import EddyDispersion, particle_turbulence_source
 from .drag import drag_force
-from .exchange import interpolate_stack, project_to_cells
+from .exchange import interpolate_stack, project_to_cells, stack_fields
 from .handover import hand_over
 from .liggghts import Liggghts
 
@@ -218,9 +218,8 @@ class Coupler:
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
         # wall time of each part in the calling thread, and the time of the exchange and
         # fluid work that the worker thread did while LIGGGHTS ran (run.overlap)
-        self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0}
+        self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0, "hooks": 0.0}
         self.concurrent_timings = {"exchange": 0.0, "fluid": 0.0, "hooks": 0.0}
-        self.timings["hooks"] = 0.0
         self._interval_hooks: list = []
         serial = self.comm is None or self.comm.Get_size() == 1
         self._worker = None
@@ -267,10 +266,7 @@ class Coupler:
         if cached is not None and cached[0] is s and cached[1] is self.concentration:
             return cached[2]
         fields = self._compute_fluid_fields(s)
-        names = list(fields)
-        stack = np.empty((len(names), self.grid.ny * self.grid.nx))
-        for c, name in enumerate(names):
-            stack[c] = fields[name].ravel()
+        names, stack = stack_fields(self.grid, fields)
         stack.setflags(write=False)
         self._fields = (s, self.concentration, (fields, names, stack))
         return self._fields[2]

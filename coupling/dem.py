@@ -326,14 +326,7 @@ class GranularBed:
                     if np.min(np.hypot(sep[:, 0], sep[:, 2])) < clearance:
                         continue
                 holes.append(p)
-            holes = [tuple(float(v) for v in p) for p in holes]
-        if self.lmp.comm is not None:
-            holes = self.lmp.comm.bcast(holes, root=0)
-        for x, y, z in holes:
-            self.lmp.command(f"create_atoms 1 single {x!r} {y!r} {z!r} units box")
-        if holes:
-            self.lmp.command(f"set type 1 diameter {d!r}")
-            self.lmp.command(f"set type 1 density {self.particles.density!r}")
+        holes = self._create_grains(holes, BED_TYPE, self.particles.density)
         log.info("bed: %d hole(s) down to the floor filled", len(holes))
         self.holes_filled = len(holes)
         return len(holes)
@@ -428,18 +421,24 @@ class GranularBed:
         lo, hi = y_range or (self.facts.surface_level + 0.6 * d, min(top, self.facts.surface_level + 6 * d))
         existing = self._all_positions()  # collective: every rank takes part
         chosen = self._place(n, lo, hi, existing) if self.rank == 0 else []
-        if self.lmp.comm is not None:
-            chosen = self.lmp.comm.bcast(chosen, root=0)
-        for x, y, z in chosen:
-            self.lmp.command(f"create_atoms {MOBILE_TYPE} single {float(x)!r} {float(y)!r} {float(z)!r} units box")
-        if chosen:
-            self.lmp.command(f"set type {MOBILE_TYPE} diameter {self.particles.diameter!r}")
-            self.lmp.command(f"set type {MOBILE_TYPE} density {self.inertial_density!r}")
-            if velocity_x:
-                ids = self.lmp.atom_array("id")
-                newest = ids > (self.max_id() - len(chosen))
-                self.lmp.atom_array("v")[newest, 0] = velocity_x
+        chosen = self._create_grains(chosen, MOBILE_TYPE, self.inertial_density)
+        if chosen and velocity_x:
+            ids = self.lmp.atom_array("id")
+            newest = ids > (self.max_id() - len(chosen))
+            self.lmp.atom_array("v")[newest, 0] = velocity_x
         return len(chosen)
+
+    def _create_grains(self, centres: list, atom_type: int, density: float) -> list:
+        """Create grains of ``atom_type`` at rank 0's ``centres`` on every rank (collective);
+        returns the centres (rank 0's, broadcast)."""
+        if self.lmp.comm is not None:
+            centres = self.lmp.comm.bcast(centres, root=0)
+        for x, y, z in centres:
+            self.lmp.command(f"create_atoms {atom_type} single {float(x)!r} {float(y)!r} {float(z)!r} units box")
+        if centres:
+            self.lmp.command(f"set type {atom_type} diameter {self.particles.diameter!r}")
+            self.lmp.command(f"set type {atom_type} density {density!r}")
+        return centres
 
     @property
     def rank(self) -> int:

@@ -356,11 +356,17 @@ def interpolate_fields(grid: Grid, fields: Mapping[str, np.ndarray], x, y,
     dict of str to ndarray, shape (n,)
         Values at the grains, same keys as ``fields`` (new arrays).
     """
+    names, stack = stack_fields(grid, fields)
+    return interpolate_stack(grid, names, stack, x, y, log_law_roughness, log_law_fields)
+
+
+def stack_fields(grid: Grid, fields: Mapping[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
+    """Names and stack (m, ny * nx) of cell fields, the form `interpolate_stack` reads."""
     names = list(fields)
     stack = np.empty((len(names), grid.ny * grid.nx))
     for c, name in enumerate(names):
         stack[c] = _check_field(grid, fields[name], name).ravel()
-    return interpolate_stack(grid, names, stack, x, y, log_law_roughness, log_law_fields)
+    return names, stack
 
 
 def interpolate_stack(grid: Grid, names: list[str], stack: np.ndarray, x, y,
