@@ -18,7 +18,7 @@ os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
 @pytest.fixture
 def lmp(tmp_path):
     """An open serial LIGGGHTS instance logging into the test's directory."""
-    from coupling.liggghts import Liggghts
+    from coupling.engine.liggghts import Liggghts
 
     with Liggghts(tmp_path / "log.liggghts", journal=tmp_path / "journal.in") as instance:
         yield instance
@@ -26,8 +26,8 @@ def lmp(tmp_path):
 
 def small_bed(lmp, model="saltation", slope=0.03, streamwise_gravity=True, seed=1, **particle_kw):
     """A 5 cm x 3 cm fixed rough bed under 3.85 cm of water, built on ``lmp``."""
-    from coupling.config import BedConfig, DemConfig, DomainConfig, ParticleConfig
-    from coupling.dem import FluidFacts, GranularBed
+    from coupling.config.settings import BedConfig, DemConfig, DomainConfig, ParticleConfig
+    from coupling.engine.bed import FluidFacts, GranularBed
 
     bed = GranularBed(lmp, ParticleConfig(model=model, streamwise_gravity=streamwise_gravity, **particle_kw),
                       BedConfig(), DomainConfig(length_x=0.05, width=0.03), DemConfig(),

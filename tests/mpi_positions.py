@@ -11,8 +11,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coupling.liggghts import Liggghts  # noqa: E402
-from coupling.templates import render  # noqa: E402
+from coupling.engine.liggghts import Liggghts  # noqa: E402
+from coupling.engine.templates import render  # noqa: E402
 
 
 def main(out: str, use_mpi: bool) -> None:

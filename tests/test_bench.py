@@ -25,7 +25,7 @@ REQUIRED = ("dem_grain_steps_per_s", "coupled_over_dem", "time_split", "ranks_sp
 def test_quick_bench_prints_the_figures_as_json():
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, "-m", "coupling.cli", "bench", "--quick", "--json"], cwd=ROOT, env=env,
+    done = subprocess.run([sys.executable, "-m", "coupling", "bench", "--quick", "--json"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout)  # one JSON object, nothing else on standard output

@@ -4,7 +4,7 @@ A short run (0.5 s spin-up + 1.5 s measured, 60 saltating grains on a 10 cm x 3 
 is run straight; then again in a subprocess stopped by SIGTERM after about 1 s of
 simulated time and resumed with ``bedload run --resume``: every number of the summary
 and every row of run.h5 must be identical (serial resume is bit-exact, see
-``coupling.checkpoint``). A run killed with SIGKILL must leave a readable run.h5 and a
+``coupling.driver.checkpoint``). A run killed with SIGKILL must leave a readable run.h5 and a
 resumable directory.
 """
 
@@ -47,7 +47,7 @@ checkpoint_every = 0.5
 
 def bedload(*args, **kw):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "coupling.cli", "run", *args, "--no-progress", "--json"],
+    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kw)
 
 

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bedload(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "coupling.cli", *args], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "coupling", *args], capture_output=True, text=True,
                           cwd=ROOT, timeout=600)
     if check:
         assert proc.returncode == 0, proc.stderr
@@ -63,7 +63,7 @@ def test_doctor_fails_with_advice_when_the_library_is_missing(tmp_path):
     import os
 
     env = dict(os.environ, LIGGGHTS_LIBRARY=str(tmp_path / "nothing.so"))
-    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "doctor"], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "coupling", "doctor"], capture_output=True, text=True,
                           cwd=ROOT, env=env)
     assert proc.returncode == 1
     assert "apt-get install liggghts" in proc.stdout

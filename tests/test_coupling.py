@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from coupling.case import Case
-from coupling.coupler import Coupler
-from coupling.dem import MOBILE_TYPE
-from coupling.liggghts import Liggghts
+from coupling.config.case import Case
+from coupling.coupler.coupler import Coupler
+from coupling.engine.bed import MOBILE_TYPE
+from coupling.engine.liggghts import Liggghts
 from coupling import verify
 
 SMALL = {"domain": {"length_x": 0.1, "width": 0.03}}
@@ -36,7 +36,7 @@ def test_action_equals_reaction_in_every_interval(tmp_path):
 def test_terminal_settling_velocity_within_one_percent(tmp_path):
     """One grain released in still water through LIGGGHTS and the coupler; the expected value
     is computed here from the force balance with the reference drag law (about 0.51 m/s)."""
-    from coupling.drag import terminal_velocity
+    from coupling.kernels.drag import terminal_velocity
 
     check = verify.check_settling_velocity(tmp_path)
     case = verify.settling_case()

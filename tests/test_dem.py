@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from coupling.config import ConfigError, ParticleConfig
-from coupling.dem import BED_TYPE, MOBILE_TYPE, FluidFacts, gravity_vector
+from coupling.config.settings import ConfigError, ParticleConfig
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE, FluidFacts, gravity_vector
 from tests.conftest import small_bed
 
 
@@ -160,7 +160,7 @@ def test_mobile_grains_pass_through_or_collide_and_both_hit_the_bed(lmp, model):
 
 
 def test_contact_count_is_zero_in_saltation_and_not_in_collision(tmp_path):
-    from coupling.liggghts import Liggghts
+    from coupling.engine.liggghts import Liggghts
 
     counts = {}
     for model in ("saltation", "collision"):
@@ -205,7 +205,7 @@ def test_unknown_model_is_a_clear_error():
 
 
 def test_template_field_left_unfilled_is_a_clear_error():
-    from coupling.templates import TemplateError, render
+    from coupling.engine.templates import TemplateError, render
 
     with pytest.raises(TemplateError, match="gravity_y"):
         render("gravity", gravity_magnitude=5.0, gravity_x=0.0)
@@ -250,7 +250,7 @@ def test_fixed_bed_has_no_hole_down_to_the_floor(lmp):
     and offset from the builder's, no floor centre clears the bed by more than
     HOLE_CLEARANCE + HOLE_GRID/sqrt(2) (what the builder's grid can miss); without the
     grains it put into holes, the same check finds room for a grain (> 1.02 d)."""
-    from coupling.dem import HOLE_CLEARANCE, HOLE_GRID
+    from coupling.engine.bed import HOLE_CLEARANCE, HOLE_GRID
 
     bed = small_bed(lmp, model="saltation")
     d = bed.particles.diameter

@@ -1,16 +1,16 @@
-"""Tests of coupling.dispersion: eddy fluctuations seen by grains and the particle k source."""
+"""Tests of coupling.kernels.dispersion: eddy fluctuations seen by grains and the particle k source."""
 
 import numpy as np
 import pytest
 
-from coupling.dispersion import (
-    DispersionParameters,
+from coupling.config.settings import DispersionConfig
+from coupling.kernels.dispersion import (
     EddyDispersion,
     correlated_fluctuations,
     eddy_lifetime,
     particle_turbulence_source,
 )
-from coupling.drag import drag_force
+from coupling.kernels.drag import drag_force
 
 K = 0.01          # m^2/s^2
 EPS = 0.05        # m^2/s^3, so 2 * 0.15 k/eps = 0.06 s
@@ -69,7 +69,7 @@ def test_redraw_every_step_option_and_rescaling_with_local_turbulence():
     n = 20
     ids = np.arange(1, n + 1)
     turbulence = uniform_turbulence(n)
-    every = EddyDispersion(seed=6, parameters=DispersionParameters(redraw_every_step=True))
+    every = EddyDispersion(seed=6, parameters=DispersionConfig(redraw_every_step=True))
     first = every.sample(ids, *turbulence, dt=1e-4)[0]
     second = every.sample(ids, *turbulence, dt=1e-4)[0]
     assert np.all(first != second)
@@ -108,7 +108,7 @@ def test_new_grains_join_and_ids_are_validated():
     with pytest.raises(ValueError, match="unique"):
         EddyDispersion(seed=1).sample(np.array([3, 3]), *uniform_turbulence(2), dt=1e-3)
     with pytest.raises(ValueError, match="lifetime_factor"):
-        DispersionParameters(lifetime_factor=0.0)
+        DispersionConfig(lifetime_factor=0.0)
 
 
 def test_state_dict_round_trip_continues_bit_exactly():

@@ -1,11 +1,11 @@
-"""Tests of coupling.drag: drag laws and terminal velocity."""
+"""Tests of coupling.kernels.drag: drag laws and terminal velocity."""
 
 import warnings
 
 import numpy as np
 import pytest
 
-from coupling.drag import (
+from coupling.kernels.drag import (
     A_2,
     A_3,
     DragLaw,

@@ -1,10 +1,10 @@
-"""Tests of coupling.exchange: interpolation to grains and conservative projection to cells."""
+"""Tests of coupling.kernels.exchange: interpolation to grains and conservative projection to cells."""
 
 import numpy as np
 import pytest
 
 from cfd.grid import Grid
-from coupling.exchange import (
+from coupling.kernels.exchange import (
     bilinear_weights,
     interpolate_fields,
     interpolate_to_particles,

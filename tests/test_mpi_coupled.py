@@ -76,7 +76,7 @@ def _env():
 
 
 def _run(case_file: Path, out: Path, ranks: int) -> dict:
-    cmd = [sys.executable, "-m", "coupling.cli", "run", str(case_file), "--out", str(out), "--json",
+    cmd = [sys.executable, "-m", "coupling", "run", str(case_file), "--out", str(out), "--json",
            "--no-progress"]
     if ranks > 1:
         cmd = ["mpirun", "-np", str(ranks)] + cmd

@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupling.report import FIGURES, kappa_diagnostic, load_run, log_law, make_report, read_observations
+from coupling.tools.report import FIGURES, kappa_diagnostic, load_run, log_law, make_report, read_observations
 
 KAPPA = 0.41
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

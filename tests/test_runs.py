@@ -13,14 +13,14 @@ import h5py
 import numpy as np
 import pytest
 
-from coupling.case import Case
-from coupling.run import Run
+from coupling.config.case import Case
+from coupling.driver.run import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bedload(*args, timeout=900):
-    return subprocess.run([sys.executable, "-m", "coupling.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "coupling", *args], capture_output=True, text=True,
                           cwd=ROOT, timeout=timeout)
 
 
@@ -49,7 +49,7 @@ def test_default_run_then_report(tmp_path):
     report = tmp_path / "report"
     proc = bedload("report", str(out), "--out", str(report))
     assert proc.returncode == 0, proc.stderr[-3000:]
-    from coupling.report import FIGURES
+    from coupling.tools.report import FIGURES
 
     for figure in FIGURES:
         assert (report / figure).stat().st_size > 10_000, figure

@@ -1,11 +1,11 @@
-"""Particle statistics accumulated per interval (coupling.statistics), against direct
+"""Particle statistics accumulated per interval (coupling.driver.statistics), against direct
 numpy computations on random samples; exact (integer counts) or to 1e-12 (sums)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from coupling.statistics import ANGLE_BINS, ParticleStatistics, _angle_histogram
+from coupling.driver.statistics import ANGLE_BINS, ParticleStatistics, _angle_histogram
 
 
 def test_angle_histogram_equals_numpy_histogram():

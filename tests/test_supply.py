@@ -1,7 +1,7 @@
 """The spin-up controller on synthetic transport responses (the coupled behaviour is
 exercised by the run tests on the real engine)."""
 
-from coupling.supply import SupplyController
+from coupling.driver.supply import SupplyController
 
 
 def drive(controller, response, n0, windows=60, dt=0.01):

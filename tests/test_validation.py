@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.case import SECTIONS, Case, ConfigError, case_from_dict, load_case
-from coupling.guards import hertz_contact_time, preflight, rayleigh_time, response_time
+from coupling.config.case import SECTIONS, Case, ConfigError, case_from_dict, load_case
+from coupling.driver.guards import hertz_contact_time, preflight, rayleigh_time, response_time
 
 BASE = {
     "name": "fuzz",
@@ -103,7 +103,7 @@ def mutate(rng: np.random.Generator, base: dict) -> tuple[str, dict]:
 
 
 def _check(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "coupling.cli", "check", str(path), "--intervals", "3"],
+    return subprocess.run([sys.executable, "-m", "coupling", "check", str(path), "--intervals", "3"],
                           capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[1])
 
 
@@ -133,7 +133,7 @@ def test_fuzzed_case_files_end_cleanly(tmp_path):
 
     # Variants that fail validation end before LIGGGHTS is touched: run the CLI on them in
     # this process (fast); the valid ones build the real DEM in a subprocess each.
-    from coupling.cli import main
+    from coupling.tools.cli import main
 
     results = []
     to_run = []
@@ -199,7 +199,7 @@ def test_unknown_keys_and_tables_are_refused():
 def test_cli_reports_a_bad_case_in_one_line_with_exit_code_2(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[particles]\ndiameter = -0.005\n")
-    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "run", str(path), "--out", str(tmp_path / "out")],
+    proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(tmp_path / "out")],
                           capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
@@ -208,7 +208,7 @@ def test_cli_reports_a_bad_case_in_one_line_with_exit_code_2(tmp_path):
 
 # -- guards --------------------------------------------------------------------------------
 def test_guards_do_not_fire_on_the_builtin_cases():
-    from coupling.cli import builtin_case_names, resolve_case
+    from coupling.tools.common import builtin_case_names, resolve_case
 
     for name in builtin_case_names():
         assert preflight(resolve_case(name)) == [], name
@@ -252,7 +252,7 @@ def test_an_engine_error_reaches_the_user_with_its_error_line_and_command(tmp_pa
     path = tmp_path / "engine_error.toml"
     path.write_text('[domain]\nlength_x = 0.05\nwidth = 0.03\n[supply]\ninitial_grains = 5\ncontrol = false\n'
                     '[run]\nsim_time = 0.1\n[dem]\nextra_commands = ["fix bogus all nonexistent_style"]\n')
-    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "run", str(path), "--out", str(tmp_path / "out"),
+    proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(tmp_path / "out"),
                            "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
                           timeout=120)
     assert proc.returncode == 4
@@ -270,7 +270,7 @@ def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
                     'max_spinup = 0.2\nmin_spinup = 0.0\n[run]\nsim_time = 0.5\n'
                     '[dem]\nextra_commands = ["fix kick all addforce 1.0 0.0 0.0"]\n')
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "coupling.cli", "run", str(path), "--out", str(out), "--no-progress",
+    proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(out), "--no-progress",
                            "--json"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
                           timeout=300)
     assert proc.returncode == 3, proc.stderr[-2000:]
@@ -285,9 +285,9 @@ def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
 
 
 def test_grains_that_leave_the_domain_are_counted(tmp_path):
-    from coupling.coupler import Coupler
-    from coupling.dem import MOBILE_TYPE
-    from coupling.liggghts import Liggghts
+    from coupling.coupler.coupler import Coupler
+    from coupling.engine.bed import MOBILE_TYPE
+    from coupling.engine.liggghts import Liggghts
 
     case = Case().replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
     with Liggghts(tmp_path / "log") as lmp:

@@ -15,14 +15,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .liggghts import INSTALL_ADVICE, LiggghtsNotFound, find_library
+from coupling.engine.liggghts import INSTALL_ADVICE, LiggghtsNotFound, find_library
 
 PACKAGES = ("numpy", "scipy", "h5py", "matplotlib", "tqdm", "pytest", "mpi4py")
 
 _PROBE = r"""
 import sys
 sys.path.insert(0, {root!r})
-from coupling.liggghts import Liggghts, version_line
+from coupling.engine.liggghts import Liggghts, version_line
 log = {log!r}
 with Liggghts(log) as lmp:
     lmp.command("units si")

@@ -29,7 +29,7 @@ for the worker beyond the DEM.
 Scaling: the cost per grain-step of coupled and DEM-alone runs on erodible beds of about
 1 000, 10 000 and 50 000 grains (collision model, three layers on the frozen layer, the
 domain enlarged to hold the grains), and the speed-up of ``ranks`` MPI ranks over one on
-a 20 000-grain bed. Each point runs in its own process (``python -m coupling.bench
+a 20 000-grain bed. Each point runs in its own process (``python -m coupling.tools.bench
 worker SPEC``, under ``mpirun`` for the parallel one), so that its peak resident memory
 (``getrusage``, ``ru_maxrss``) is its own. The machine's state (cores, load average
 before and after) goes with the figures: the benchmark shares the machine.
@@ -83,7 +83,7 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
     E1's flow (i_b = 0.01, h = 0.04 m) over three deposited layers of 5 mm grains on the
     frozen layer; the bed area is chosen for the grain count (about 3.4 grains per d^2).
     """
-    from .case import Case
+    from coupling.config.case import Case
 
     d = 0.005
     per_area = BUILD_YIELD * (FROZEN_PER_AREA + DEPOSIT_LAYERS * 0.85 * HEX_MONOLAYER) / d ** 2
@@ -102,7 +102,7 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
 
 def quick_case():
     """The tiny configuration of ``--quick``: the default case on a 4 cm x 3 cm bed."""
-    from .cli import resolve_case
+    from coupling.tools.common import resolve_case
 
     return resolve_case("default").replace(name="default-quick", domain={"length_x": 0.04, "width": 0.03},
                                            bed={"settle_time": 0.02})
@@ -115,11 +115,11 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
     Collective under MPI (every rank calls it; the figures are rank 0's, the wall time
     of a block being the same on all ranks after the barriers).
     """
-    from .coupler import Coupler
-    from .liggghts import Liggghts
-    from .output import RunFile
-    from .statistics import ParticleStatistics
-    from .supply import initial_grain_count
+    from coupling.coupler.coupler import Coupler
+    from coupling.engine.liggghts import Liggghts
+    from coupling.driver.output import RunFile
+    from coupling.driver.statistics import ParticleStatistics
+    from coupling.driver.supply import initial_grain_count
 
     rank = 0 if comm is None else comm.Get_rank()
     clock = wallclock.perf_counter
@@ -290,16 +290,16 @@ def _case_from_spec(spec: dict):
         return erodible_case(int(spec["grains"]), float(spec["settle_time"]))
     if spec["kind"] == "quick":
         return quick_case()
-    from .cli import resolve_case
+    from coupling.tools.common import resolve_case
     return resolve_case(spec["case"])
 
 
 def worker_main(argv: list[str]) -> int:
-    """``python -m coupling.bench worker SPEC_JSON``: one measurement; rank 0 prints its JSON."""
+    """``python -m coupling.tools.bench worker SPEC_JSON``: one measurement; rank 0 prints its JSON."""
     spec = json.loads(argv[0])
-    from .cli import _mpi_comm
+    from coupling.tools.common import mpi_comm
 
-    comm = _mpi_comm()
+    comm = mpi_comm()
     logging.basicConfig(level=logging.WARNING)
     result = measure(_case_from_spec(spec), float(spec["sim_time"]), int(spec["blocks"]), comm=comm)
     if comm is not None:
@@ -314,9 +314,9 @@ def worker_main(argv: list[str]) -> int:
 
 def run_worker(spec: dict, ranks: int = 1, timeout: float = 1800.0) -> dict:
     """Run one measurement in a child process (under ``mpirun -np ranks`` when ranks > 1)."""
-    from .doctor import mpi_env
+    from coupling.tools.doctor import mpi_env
 
-    cmd = [sys.executable, "-m", "coupling.bench", "worker", json.dumps(spec)]
+    cmd = [sys.executable, "-m", "coupling.tools.bench", "worker", json.dumps(spec)]
     env = mpi_env()
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -457,5 +457,5 @@ def format_bench(r: dict) -> str:
 if __name__ == "__main__":
     if len(sys.argv) >= 3 and sys.argv[1] == "worker":
         sys.exit(worker_main(sys.argv[2:]))
-    print("usage: python -m coupling.bench worker SPEC_JSON  (the benchmark itself: bedload bench)", file=sys.stderr)
+    print("usage: python -m coupling.tools.bench worker SPEC_JSON  (the benchmark itself: bedload bench)", file=sys.stderr)
     sys.exit(2)

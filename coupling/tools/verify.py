@@ -9,7 +9,7 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   ratio of normal velocities after/before is the configured e (Hertz damping from e).
 - ``settling_velocity``: one grain (d = 5 mm, sigma/rho = 2.6) released in still water,
   through LIGGGHTS and the coupler; expected from the force balance with the
-  reference drag law (``coupling.drag.terminal_velocity``).
+  reference drag law (``coupling.kernels.drag.terminal_velocity``).
 - ``momentum_exchange``: grains in flight under the two-way k-epsilon flow; over every
   interval the change of the grains' momentum measured in LIGGGHTS, less gravity, equals
   the impulse the fluid lost.
@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import Case
-from .config import BedConfig, DemConfig, DomainConfig, ParticleConfig
-from .dem import BED_TYPE, MOBILE_TYPE, FluidFacts, GranularBed, gravity_vector
-from .liggghts import Liggghts
+from coupling.config.case import Case
+from coupling.config.settings import BedConfig, DemConfig, DomainConfig, ParticleConfig
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE, FluidFacts, GranularBed, gravity_vector
+from coupling.engine.liggghts import Liggghts
 
 
 def _result(name, measured, expected, tolerance, passed, detail=""):
@@ -108,8 +108,8 @@ def settling_case(depth: float = 0.6) -> Case:
 
 
 def check_settling_velocity(workdir: Path) -> dict:
-    from .coupler import Coupler
-    from .drag import terminal_velocity
+    from coupling.coupler.coupler import Coupler
+    from coupling.kernels.drag import terminal_velocity
 
     case = settling_case()
     with Liggghts(workdir / "settling.log") as lmp:
@@ -134,7 +134,7 @@ def check_settling_velocity(workdir: Path) -> dict:
 
 
 def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
-    from .coupler import Coupler
+    from coupling.coupler.coupler import Coupler
 
     case = Case(name="exchange").replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
     worst = 0.0
@@ -167,7 +167,7 @@ def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
 def check_volume_projection() -> dict:
     from cfd.grid import Grid
 
-    from .exchange import project_to_cells
+    from coupling.kernels.exchange import project_to_cells
 
     grid = Grid(length_x=0.2, nx=8, depth=0.04, ny=32, stretching=1.05)
     rng = np.random.default_rng(3)
@@ -193,8 +193,8 @@ def _clear_water(case: Case):
 def check_fluctuations() -> list[dict]:
     from cfd.diagnostics import cell_velocity
 
-    from .coupler import velocity_gradient
-    from .dispersion import EddyDispersion
+    from coupling.coupler.coupler import velocity_gradient
+    from coupling.kernels.dispersion import EddyDispersion
 
     case = Case()
     flow = _clear_water(case)

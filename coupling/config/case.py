@@ -34,7 +34,7 @@ from typing import Any
 from cfd.config import FlowConfig, KEpsilonConstants
 from cfd.grid import Grid
 
-from .config import (FLOW_MODES, BedConfig, ConfigError, DemConfig, DomainConfig, ParticleConfig, check,
+from coupling.config.settings import (FLOW_MODES, BedConfig, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
                      check_types)
 
 MAX_BED_GRAINS = 2.0e6  # frozen grains of the largest bed accepted
@@ -66,43 +66,6 @@ class GridConfig:
 
 
 @dataclass(frozen=True)
-class DispersionConfig:
-    """Turbulent fluctuations seen by the grains (DESIGN 4.2).
-
-    Parameters
-    ----------
-    enabled : bool
-        Sample fluctuations u', v' (False: grains see the mean flow only).
-    c_u, c_v : float
-        sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k).
-    lifetime_factor : float
-        Eddy lifetime = lifetime_factor * 0.15 k / eps.
-    redraw_every_step : bool
-        Redraw at every coupling interval instead of holding for an eddy lifetime.
-    """
-
-    enabled: bool = True
-    c_u: float = 1.052
-    c_v: float = 0.581
-    lifetime_factor: float = 2.0
-    redraw_every_step: bool = False
-
-    def parameters(self):
-        """The kernel's parameters (``coupling.dispersion.DispersionParameters``)."""
-        from .dispersion import DispersionParameters
-
-        return DispersionParameters(c_u=self.c_u, c_v=self.c_v, lifetime_factor=self.lifetime_factor,
-                                    redraw_every_step=self.redraw_every_step)
-
-    def __post_init__(self) -> None:
-        check_types(self, "dispersion")
-        check("dispersion", "c_u", self.c_u, 0 <= self.c_u <= 3, "must be in [0, 3]")
-        check("dispersion", "c_v", self.c_v, 0 <= self.c_v <= 3, "must be in [0, 3]")
-        check("dispersion", "lifetime_factor", self.lifetime_factor, 0 < self.lifetime_factor <= 100,
-              "must be in (0, 100]")
-
-
-@dataclass(frozen=True)
 class CouplingConfig:
     """The exchange between the phases (DESIGN 5).
 
@@ -122,7 +85,7 @@ class CouplingConfig:
         Average the particle sources along x before they reach the fluid.
     drag_integration : str
         ``implicit`` (the drag held over an interval is implicit in the grain velocity,
-        stable in a dense deposit; ``coupling.coupler.implicit_drag``) or ``explicit``.
+        stable in a dense deposit; ``coupling.coupler.coupler.implicit_drag``) or ``explicit``.
     """
 
     interval: float = 1.0e-3

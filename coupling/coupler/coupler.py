@@ -11,7 +11,7 @@ One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM:
 5. project to the cells: the impulse each grain received from the drag, the grain volumes
    and the particle turbulence source;
 6. average the sources in time and advance the fluid by dt_c;
-7. record statistics (the callers' business: see ``coupling.statistics``).
+7. record statistics (the callers' business: see ``coupling.driver.statistics``).
 
 Momentum exchange. Velocity Verlet gives the first half-kick of a run with the force of
 the previous step: without a setup run, the drag written now acts for (n_DEM - 1/2)
@@ -29,7 +29,7 @@ MPI. Each rank handles its own grains; the cell totals (a few hundred numbers) a
 summed over the ranks, and every rank advances an identical fluid. Each rank draws the
 fluctuations of its grains from its own random stream (seeded with the rank), so that
 grains on different ranks are not given the same draws; the held eddy of a grain that
-moved to another rank goes with it (``coupling.handover``).
+moved to another rank goes with it (``coupling.kernels.handover``).
 
 Overlap (``run.overlap``, serial runs). Steps 5 and 6 use only what steps 1-3 read and
 computed, never the engine, so a worker thread does them while LIGGGHTS runs step 4 in
@@ -66,13 +66,13 @@ from cfd.loglaw import LogLawFlow
 from cfd.solver import FlowModel
 from cfd.state import Sources
 
-from .case import Case
-from .dem import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
-from .dispersion import EddyDispersion, particle_turbulence_source
-from .drag import drag_force
-from .exchange import interpolate_stack, project_to_cells, stack_fields
-from .handover import hand_over
-from .liggghts import Liggghts
+from coupling.config.case import Case
+from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
+from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
+from coupling.kernels.drag import drag_force
+from coupling.kernels.exchange import interpolate_stack, project_to_cells, stack_fields
+from coupling.kernels.handover import hand_over
+from coupling.engine.liggghts import Liggghts
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,7 @@ class Coupler:
     """
 
     def __init__(self, case: Case, lmp: Liggghts, restore: dict | None = None):
-        """``restore`` (from ``coupling.checkpoint``): ``restart_file``, ``facts`` and
+        """``restore`` (from ``coupling.driver.checkpoint``): ``restart_file``, ``facts`` and
         ``forces`` to read the DEM back instead of building it; the flow is then left
         unsolved, for ``load_state_dict``."""
         self.case = case
@@ -197,7 +197,7 @@ class Coupler:
         dispersion_seed = case.run.seed + 1000003
         if self.comm is not None and self.comm.Get_size() > 1:
             dispersion_seed = np.random.SeedSequence(dispersion_seed, spawn_key=(self.comm.Get_rank(),))
-        self.dispersion = EddyDispersion(dispersion_seed, d.parameters())
+        self.dispersion = EddyDispersion(dispersion_seed, d)
         self.volumes = self.grid.volumes(case.domain.width)
         self.grain_volume = case.particles.volume
         self.n_steps = case.steps_per_interval
@@ -233,7 +233,7 @@ class Coupler:
         self._expected_mobile: int | None = None
         self._prev_velocity = np.zeros((0, 3))
         self._prev_seen = np.zeros(0, dtype=np.int64)
-        from .dem import gravity_vector
+        from coupling.engine.bed import gravity_vector
         self._gravity = gravity_vector(case.particles, self.dem.fluid)
 
     # -- MPI helpers ---------------------------------------------------------------
@@ -538,7 +538,7 @@ class Coupler:
     # -- state for checkpoints ---------------------------------------------------------
     def state_dict(self) -> dict:
         """Everything of this rank that the next interval depends on (copies; the DEM
-        itself goes to a LIGGGHTS restart file: ``coupling.checkpoint``)."""
+        itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``)."""
         budget = getattr(self, "_budget", None)
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
                 "avg_force": self._avg_force.copy(), "avg_volume": self._avg_volume.copy(),

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import math
 
-from .case import Case
-from .config import ConfigError
+from coupling.config.case import Case
+from coupling.config.settings import ConfigError
 
 MIN_STEPS_PER_CONTACT = 20
 MAX_RAYLEIGH_FRACTION = 0.3
@@ -43,7 +43,7 @@ def rayleigh_time(case: Case) -> float:
 
 
 def response_time(case: Case) -> float:
-    from .drag import terminal_velocity
+    from coupling.kernels.drag import terminal_velocity
 
     p, f = case.particles, case.flow
     w_s = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity, f.gravity)

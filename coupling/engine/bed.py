@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import BedConfig, DemConfig, DomainConfig, ParticleConfig, prime_seed
-from .liggghts import Liggghts
-from .templates import render
+from coupling.config.settings import BedConfig, DemConfig, DomainConfig, ParticleConfig, prime_seed
+from coupling.engine.liggghts import Liggghts
+from coupling.engine.templates import render
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,7 @@ wall-clock seconds, at every checkpoint and at the end, so a killed run keeps ev
 up to its last flush. The file is written in the oldest HDF5 format that holds it (the
 default ``libver``): the newer superblock of ``libver="latest"`` records "open for
 writing" in the file, and a file left so by a killed process cannot be opened again
-without ``h5clear``. On resume (``coupling.checkpoint``) the rows written after the
+without ``h5clear``. On resume (``coupling.driver.checkpoint``) the rows written after the
 checkpoint are cut away (``truncate``, ``delete_particle_snapshots``).
 """
 

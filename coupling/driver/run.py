@@ -1,17 +1,17 @@
 """``bedload run``: spin-up, measured phase, output, summary.
 
-A run directory holds ``run.h5`` (see ``coupling.output``), ``summary.json``, ``run.log``
+A run directory holds ``run.h5`` (see ``coupling.driver.output``), ``summary.json``, ``run.log``
 (this process's log), ``liggghts.log`` (the engine's) and ``journal.in`` (every LIGGGHTS
 command sent, flushed before it is executed, so that a command that kills the engine
 can be named).
 
-The run has two phases. During spin-up the supply controller (``coupling.supply``)
+The run has two phases. During spin-up the supply controller (``coupling.driver.supply``)
 sets the number of mobile grains so that q_s meets the case's supply; the grain count is
 then frozen and the measured phase runs ``run.sim_time`` seconds, over which the particle
 statistics are accumulated. On an erodible bed there is no spin-up control: the
 transport is an output; the first ``supply.max_spinup`` seconds are spin-up all the same.
 
-Checkpoints (``coupling.checkpoint``) go to ``checkpoint/``: one when the bed is built,
+Checkpoints (``coupling.driver.checkpoint``) go to ``checkpoint/``: one when the bed is built,
 then every ``output.checkpoint_every`` seconds of simulated time, and on SIGTERM or SIGINT
 (honoured at the next sync point, at most ``SYNC_EVERY`` seconds of simulated time later;
 a second SIGINT aborts at once). ``Run.resume(run_dir)`` continues a run from its last
@@ -36,14 +36,14 @@ import numpy as np
 
 from cfd.diagnostics import cell_velocity
 
-from .case import Case, case_from_dict
-from .checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
-from .coupler import Coupler
-from .liggghts import Liggghts, version_line
-from .output import RunFile, write_json_atomic
-from .simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
-from .statistics import ParticleStatistics
-from .supply import SupplyController, initial_grain_count
+from coupling.config.case import Case, case_from_dict
+from coupling.driver.checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
+from coupling.coupler.coupler import Coupler
+from coupling.engine.liggghts import Liggghts, version_line
+from coupling.driver.output import RunFile, write_json_atomic
+from coupling.driver.simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
+from coupling.driver.statistics import ParticleStatistics
+from coupling.driver.supply import SupplyController, initial_grain_count
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +124,7 @@ class Run:
         """The run of ``out_dir``, set to continue from its last checkpoint.
 
         The case is the one stored in the checkpoint; nothing in the directory is removed.
-        Raises ``coupling.checkpoint.NoCheckpoint`` when there is no complete checkpoint.
+        Raises ``coupling.driver.checkpoint.NoCheckpoint`` when there is no complete checkpoint.
         """
         state = read_checkpoint(out_dir)
         case = case_from_dict(json.loads(state["case"]))

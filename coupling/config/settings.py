@@ -2,7 +2,7 @@
 
 One frozen dataclass per concern, checked once at construction; messages name the
 setting, its value and the allowed range (``ConfigError``). SI units throughout.
-The flow's own settings live in ``cfd.config``; ``coupling.case`` composes all of
+The flow's own settings live in ``cfd.config``; ``coupling.config.case`` composes all of
 them into one case configuration.
 """
 
@@ -219,3 +219,41 @@ def prime_seed(seed: int, salt: int) -> int:
     while not is_prime(n):
         n += 1
     return n
+
+
+@dataclass(frozen=True)
+class DispersionConfig:
+    """Turbulent fluctuations seen by the grains (DESIGN 4.2), the one settings class of the
+    eddy-dispersion model (``coupling.kernels.dispersion`` takes it as it is).
+
+    Parameters
+    ----------
+    enabled : bool
+        Sample fluctuations u', v' (False: grains see the mean flow only).
+    c_u, c_v : float
+        sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k) [-]; defaults 1.052 and 0.581 from Nezu's
+        open-channel laws u'/u* = 2.30 e^(-y/h), v'/u* = 1.27 e^(-y/h), k/u*^2 = 4.78 e^(-2y/h)
+        (Nezu & Nakagawa 1993, Turbulence in Open-Channel Flows): 2.30/sqrt(4.78), 1.27/sqrt(4.78).
+    lifetime_factor : float
+        Eddy lifetime = lifetime_factor * 0.15 k / eps [-]; default 2 (DESIGN 4.2).
+    redraw_every_step : bool
+        Redraw at every coupling interval instead of holding for an eddy lifetime.
+    max_correlation : float
+        Upper clip of the correlation coefficient gamma of u' and v' [-]; default 0.99 (DESIGN 4.2).
+    """
+
+    enabled: bool = True
+    c_u: float = 1.052
+    c_v: float = 0.581
+    lifetime_factor: float = 2.0
+    redraw_every_step: bool = False
+    max_correlation: float = 0.99
+
+    def __post_init__(self) -> None:
+        check_types(self, "dispersion")
+        check("dispersion", "c_u", self.c_u, 0 <= self.c_u <= 3, "must be in [0, 3]")
+        check("dispersion", "c_v", self.c_v, 0 <= self.c_v <= 3, "must be in [0, 3]")
+        check("dispersion", "lifetime_factor", self.lifetime_factor, 0 < self.lifetime_factor <= 100,
+              "must be in (0, 100]")
+        check("dispersion", "max_correlation", self.max_correlation, 0 <= self.max_correlation < 1,
+              "must be in [0, 1)")

@@ -16,7 +16,7 @@ Per coupling interval, from the grains sampled by the coupler:
 Everything is kept as sums (numpy arrays and counters), so MPI ranks reduce them
 with one sum and checkpoints store them as they are. The hop tracker is per-grain
 memory: under MPI the rows of grains that moved to another rank follow them there
-(``coupling.handover``); the tracker notes the sample at which it last saw each id, and a
+(``coupling.kernels.handover``); the tracker notes the sample at which it last saw each id, and a
 reversal counts only between consecutive samples (never against a stale velocity).
 """
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .handover import hand_over
+from coupling.kernels.handover import hand_over
 
 ANGLE_BINS = np.linspace(0.0, 90.0, 46)  # degrees
 _ANGLE_BIN_WIDTH = ANGLE_BINS[1] - ANGLE_BINS[0]

@@ -46,57 +46,17 @@ bottom shear. J. Hydraulic Research 38(5), 389-398.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.drag import DragLaw, drag_force
+from coupling.config.settings import DispersionConfig
+from coupling.kernels.drag import DragLaw, drag_force
 
 #: Fraction of k/eps giving the Lagrangian integral time scale of the eddies.
 EDDY_TIME_COEFFICIENT = 0.15
 
 
-@dataclass(frozen=True)
-class DispersionParameters:
-    """Settings of the eddy-dispersion model.
-
-    Parameters
-    ----------
-    c_u : float
-        sigma_u / sqrt(k) [-], default 1.052 (Nezu).
-    c_v : float
-        sigma_v / sqrt(k) [-], default 0.581 (Nezu).
-    lifetime_factor : float
-        Eddy lifetime in units of 0.15 k/eps [-], default 2.
-    redraw_every_step : bool
-        Redraw the Gaussian numbers at every call instead of holding them for
-        an eddy lifetime.
-    max_correlation : float
-        Upper clip of the correlation coefficient gamma [-], default 0.99.
-    """
-
-    c_u: float = 1.052
-    c_v: float = 0.581
-    lifetime_factor: float = 2.0
-    redraw_every_step: bool = False
-    max_correlation: float = 0.99
-
-    def __post_init__(self) -> None:
-        checks = [
-            ("c_u", self.c_u >= 0.0, ">= 0 (0: no streamwise fluctuation)"),
-            ("c_v", self.c_v >= 0.0, ">= 0 (0: no bed-normal fluctuation)"),
-            ("lifetime_factor", self.lifetime_factor > 0.0, "> 0"),
-            ("redraw_every_step", isinstance(self.redraw_every_step, bool), "True or False"),
-            ("max_correlation", 0.0 <= self.max_correlation < 1.0, "in [0, 1)"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:
-                raise ValueError(
-                    f"dispersion.{name} = {getattr(self, name)!r} is not allowed: must be {allowed}"
-                )
-
-
-def fluctuation_intensities(k, c_u: float = 1.052, c_v: float = 0.581):
+def fluctuation_intensities(k, c_u: float = DispersionConfig.c_u, c_v: float = DispersionConfig.c_v):
     """Standard deviations sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k) [m/s].
 
     Parameters
@@ -115,7 +75,7 @@ def fluctuation_intensities(k, c_u: float = 1.052, c_v: float = 0.581):
     return c_u * root_k, c_v * root_k
 
 
-def correlation_coefficient(nu_t, dUdy, sigma_u, sigma_v, max_correlation: float = 0.99):
+def correlation_coefficient(nu_t, dUdy, sigma_u, sigma_v, max_correlation: float = DispersionConfig.max_correlation):
     """gamma = nu_t dU/dy / (sigma_u sigma_v), clipped to [0, max_correlation].
 
     Where sigma_u sigma_v = 0 (no turbulence) gamma is 0.
@@ -143,8 +103,8 @@ def correlation_coefficient(nu_t, dUdy, sigma_u, sigma_v, max_correlation: float
     return np.clip(gamma, 0.0, max_correlation, out=gamma)
 
 
-def correlated_fluctuations(r_u, r_2, k, nu_t, dUdy, c_u: float = 1.052, c_v: float = 0.581,
-                            max_correlation: float = 0.99):
+def correlated_fluctuations(r_u, r_2, k, nu_t, dUdy, c_u: float = DispersionConfig.c_u, c_v: float = DispersionConfig.c_v,
+                            max_correlation: float = DispersionConfig.max_correlation):
     """Velocity fluctuations from standard Gaussian draws and the local turbulence.
 
     Parameters
@@ -169,7 +129,7 @@ def correlated_fluctuations(r_u, r_2, k, nu_t, dUdy, c_u: float = 1.052, c_v: fl
     return sigma_u * r_u, sigma_v * r_v
 
 
-def eddy_lifetime(k, eps, lifetime_factor: float = 2.0):
+def eddy_lifetime(k, eps, lifetime_factor: float = DispersionConfig.lifetime_factor):
     """Eddy lifetime T_e = f 0.15 k/eps [s]; 0 where eps <= 0 (redraw at once).
 
     Parameters
@@ -207,7 +167,7 @@ def particle_turbulence_source(u_rel_mean, u_fluct, diameter, density, viscosity
     viscosity : float
         Kinematic viscosity nu [m^2/s].
     law : DragLaw or str
-        Drag law (as in `coupling.drag.drag_force`).
+        Drag law (as in `coupling.kernels.drag.drag_force`).
     voidage : float or ndarray, optional
         1 - C at the grains, for ``"di_felice"``.
 
@@ -240,13 +200,13 @@ class EddyDispersion:
     ----------
     seed : int or numpy.random.SeedSequence
         Seed of the private `numpy.random.Generator` (PCG64).
-    parameters : DispersionParameters
+    parameters : DispersionConfig
         Model settings.
     """
 
-    def __init__(self, seed, parameters: DispersionParameters = DispersionParameters()) -> None:
-        if not isinstance(parameters, DispersionParameters):
-            raise TypeError(f"parameters must be a DispersionParameters, got {type(parameters).__name__}")
+    def __init__(self, seed, parameters: DispersionConfig = DispersionConfig()) -> None:
+        if not isinstance(parameters, DispersionConfig):
+            raise TypeError(f"parameters must be a DispersionConfig, got {type(parameters).__name__}")
         if isinstance(seed, np.random.Generator):
             raise TypeError("pass an int or a SeedSequence as seed; the generator is private state")
         self.parameters = parameters
@@ -327,7 +287,7 @@ class EddyDispersion:
 
     def per_id_state(self, max_id: int) -> list[np.ndarray]:
         """The per-id state arrays, grown to hold ``max_id`` (views: for the MPI hand-over
-        of grains that change rank, ``coupling.handover``; stale after the next ``sample``)."""
+        of grains that change rank, ``coupling.kernels.handover``; stale after the next ``sample``)."""
         self._grow(int(max_id))
         return [self._r_u, self._r_2, self._remaining, self._seen]
 

@@ -15,8 +15,9 @@ import logging
 import os
 import subprocess
 import sys
-from importlib import resources
 from pathlib import Path
+
+from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun
 
 EXIT_USAGE = 2
 EXIT_STOPPED = 3
@@ -24,33 +25,9 @@ EXIT_STOPPED = 3
 log = logging.getLogger("bedload")
 
 
-class UserError(Exception):
-    """A mistake of the user: reported in one line, exit code 2."""
-
-
 # -- cases -------------------------------------------------------------------------------
-def builtin_case_names() -> list[str]:
-    return sorted(p.name[:-5] for p in resources.files("cases").iterdir() if p.name.endswith(".toml"))
-
-
-def resolve_case(spec: str | None):
-    from .case import load_case
-
-    spec = spec or "default"
-    path = Path(spec)
-    if spec.endswith(".toml") or path.exists():
-        if not path.is_file():
-            raise UserError(f"case file {spec!r} does not exist")
-        return load_case(path)
-    if spec not in builtin_case_names():
-        raise UserError(f"unknown case {spec!r}: built-in cases are {', '.join(builtin_case_names())} "
-                        "(or give a .toml file)")
-    with resources.as_file(resources.files("cases").joinpath(f"{spec}.toml")) as p:
-        return load_case(p)
-
-
 def cmd_cases(args) -> int:
-    from .case import Case
+    from coupling.config.case import Case
 
     rows = []
     for name in builtin_case_names():
@@ -85,34 +62,8 @@ def _toml_dump(data: dict) -> str:
 
 
 # -- run -----------------------------------------------------------------------------------
-def _mpi_comm():
-    """The MPI communicator when launched under mpirun with more than one rank, else None."""
-    if not _under_mpirun():
-        return None
-    try:
-        from mpi4py import MPI
-    except ImportError:
-        raise UserError("this run was started by mpirun but mpi4py is not installed: pip install mpi4py") from None
-    return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
-
-
 SUPERVISED = "BEDLOAD_SUPERVISED"
 EXIT_ENGINE = 4
-
-
-def _world_size() -> int:
-    """Number of ranks mpirun started (1 outside mpirun; a singleton MPI init leaves
-    variables such as PMIX_RANK behind that must not count)."""
-    for key in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
-        try:
-            return int(os.environ[key])
-        except (KeyError, ValueError):
-            continue
-    return 1
-
-
-def _under_mpirun() -> bool:
-    return _world_size() > 1
 
 
 def _set_parent_death_signal() -> None:
@@ -161,7 +112,7 @@ def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
 
 def engine_failure(out: Path, code: int) -> str:
     """What the run directory tells of a run that died (engine ERROR line, last command)."""
-    from .liggghts import last_error_in
+    from coupling.engine.liggghts import last_error_in
 
     error = None
     for name in ("liggghts.log", "liggghts.log.screen"):
@@ -184,7 +135,7 @@ def engine_failure(out: Path, code: int) -> str:
 
 def _case_and_run_directory(args):
     """The case of ``bedload run`` with its command-line changes, and its run directory."""
-    from .case import ConfigError
+    from coupling.config.case import ConfigError
 
     try:
         case = resolve_case(args.case)
@@ -208,21 +159,21 @@ def _refuse_existing(out: Path, force: bool) -> None:
 
 
 def cmd_run(args) -> int:
-    if args.ranks and args.ranks > 1 and not _under_mpirun():
+    if args.ranks and args.ranks > 1 and not under_mpirun():
         return _launch_mpi(args.ranks, args)
-    from .case import ConfigError
-    from .run import Run, RunDirectoryExists
+    from coupling.config.case import ConfigError
+    from coupling.driver.run import Run, RunDirectoryExists
 
-    supervise_here = not os.environ.get(SUPERVISED) and not _under_mpirun()
+    supervise_here = not os.environ.get(SUPERVISED) and not under_mpirun()
     if args.resume:
         if supervise_here:
-            return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], Path(args.resume))
+            return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], Path(args.resume))
         return _resume_run(args)
     case, out = _case_and_run_directory(args)
     if supervise_here:
         _refuse_existing(out, args.force)
-        return supervise([sys.executable, "-m", "coupling.cli", *sys.argv[1:]], out)
-    comm = _mpi_comm()
+        return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], out)
+    comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     if rank == 0:
         _refuse_existing(out, args.force)
@@ -230,7 +181,7 @@ def cmd_run(args) -> int:
         (out / "run.log").unlink(missing_ok=True)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
     try:
-        from .guards import preflight
+        from coupling.driver.guards import preflight
         for warning in preflight(case):
             log.warning("%s", warning)
         run = Run(case, out, comm=comm, progress=not args.no_progress, force=True,
@@ -259,9 +210,9 @@ def _report_run(args, summary: dict, out: Path, rank: int, run) -> int:
 
 def _resume_run(args) -> int:
     """``bedload run --resume DIR``: continue the run of DIR from its last checkpoint."""
-    from .case import ConfigError
-    from .checkpoint import NoCheckpoint, read_checkpoint
-    from .run import Run
+    from coupling.config.case import ConfigError
+    from coupling.driver.checkpoint import NoCheckpoint, read_checkpoint
+    from coupling.driver.run import Run
 
     given = [name for name, value in (("a case", args.case), ("--model", args.model), ("--sim-time", args.sim_time),
                                       ("--seed", args.seed), ("--out", args.out), ("--force", args.force))
@@ -283,7 +234,7 @@ def _resume_run(args) -> int:
             finished = False
         if finished:
             raise UserError(f"the run in {str(out)!r} is complete (summary.json says stop_time); nothing to resume")
-    comm = _mpi_comm()
+    comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
     log.info("resuming %s from t = %.6f s", out, state["time"])
@@ -327,9 +278,9 @@ def _launch_mpi(ranks: int, args) -> int:
         if a.startswith("--ranks="):
             continue
         cleaned.append(a)
-    from .doctor import mpi_env
+    from coupling.tools.doctor import mpi_env
 
-    cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "coupling.cli"] + cleaned
+    cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "coupling"] + cleaned
     if args.resume:
         out = Path(args.resume)
     else:
@@ -356,10 +307,10 @@ def cmd_check(args) -> int:
     """Validate a case, run the guards, build both phases and advance a few intervals."""
     import tempfile
 
-    from .case import ConfigError
-    from .coupler import Coupler
-    from .guards import preflight
-    from .liggghts import Liggghts
+    from coupling.config.case import ConfigError
+    from coupling.coupler.coupler import Coupler
+    from coupling.driver.guards import preflight
+    from coupling.engine.liggghts import Liggghts
 
     try:
         case = resolve_case(args.case)
@@ -382,7 +333,7 @@ def cmd_check(args) -> int:
 
 # -- other commands -------------------------------------------------------------------------
 def cmd_doctor(args) -> int:
-    from .doctor import diagnose, format_report
+    from coupling.tools.doctor import diagnose, format_report
 
     report = diagnose()
     print(json.dumps(report) if args.json else format_report(report))
@@ -410,8 +361,8 @@ def cmd_clearwater(args) -> int:
 def cmd_verify(args) -> int:
     import tempfile
 
-    from .liggghts import _stdout_to
-    from .verify import CHECKS, format_checks, run_checks
+    from coupling.engine.liggghts import _stdout_to
+    from coupling.tools.verify import CHECKS, format_checks, run_checks
 
     unknown = set(args.only or ()) - set(CHECKS)
     if unknown:
@@ -425,7 +376,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import make_report
+    from coupling.tools.report import make_report
 
     for d in args.run_dirs:
         if not (Path(d) / "run.h5").is_file():
@@ -441,7 +392,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import format_bench, run_bench
+    from coupling.tools.bench import format_bench, run_bench
 
     result = run_bench(case_name=args.case, quick=args.quick, ranks=args.ranks)
     print(json.dumps(result) if args.json else format_bench(result))
