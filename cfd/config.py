@@ -22,9 +22,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 SURFACE_CONDITIONS = ("damped", "symmetry")
-BED_CONDITIONS = ("rough_wall", "no_slip")
+
+
+class BedCondition(StrEnum):
+    """The fluid's bottom boundary (DESIGN 3.1): a rough-wall function at y = 0 over the fixed
+    bed, or a no-slip wall below an erodible deposit that the fluid domain reaches into."""
+
+    ROUGH_WALL = "rough_wall"
+    NO_SLIP = "no_slip"
+
+
+BED_CONDITIONS = tuple(c.value for c in BedCondition)
 
 
 def _check(owner: str, checks: list[tuple[str, object, bool, str]]) -> None:
@@ -147,6 +158,7 @@ class FlowConfig:
                  "a KEpsilonConstants"),
             ],
         )
+        object.__setattr__(self, "bed", BedCondition(self.bed))
 
     @property
     def cos_theta(self) -> float:

@@ -26,7 +26,7 @@ import logging
 import numpy as np
 
 from cfd import boundary
-from cfd.config import FlowConfig
+from cfd.config import BedCondition, FlowConfig
 from cfd.grid import Grid
 from cfd.kepsilon import eddy_viscosity
 from cfd.operators import centre_spacing, log_mean_interior_y_faces
@@ -76,7 +76,7 @@ def viscous_stress(grid: Grid, U: np.ndarray, viscosity: float) -> np.ndarray:
 def bed_shear_velocity(grid: Grid, U: np.ndarray, config: FlowConfig) -> np.ndarray:
     """Signed shear velocity of the bed wall function per column [m/s], shape (nx,)."""
     y1 = grid.y_centres[0] - grid.y_bottom
-    if config.bed == "rough_wall":
+    if config.bed is BedCondition.ROUGH_WALL:
         return boundary.rough_wall_shear_velocity(U[0], y1, config.roughness, config.constants.kappa)
     return boundary.smooth_wall_shear_velocity(U[0], y1, config.viscosity, config.constants.kappa)
 
@@ -92,7 +92,7 @@ def depth_mean_velocity(grid: Grid, U: np.ndarray, config: FlowConfig | None = N
     cell mean by (u*/kappa)(1 - ln 2)).
     """
     column = x_average(U) * grid.dy
-    if config is not None and config.bed == "rough_wall":
+    if config is not None and config.bed is BedCondition.ROUGH_WALL:
         u_star = x_average(bed_shear_velocity(grid, U, config)[None, :])[0]
         d1 = grid.dy[0]
         column[0] = u_star / config.constants.kappa * d1 * (np.log(30.0 * d1 / config.roughness) - 1.0)

@@ -58,7 +58,7 @@ import math
 import numpy as np
 
 from cfd import boundary
-from cfd.config import FlowConfig
+from cfd.config import BedCondition, FlowConfig
 from cfd.grid import Grid
 from cfd.kepsilon import buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
 from cfd.linalg import PoissonSolver, solve_tridiagonal
@@ -109,7 +109,7 @@ class FlowModel:
         if not math.isclose(grid.depth, config.depth, rel_tol=1e-12):
             raise ValueError(f"grid.depth = {grid.depth!r} must equal config.depth = {config.depth!r}")
         y1 = grid.y_centres[0] - grid.y_bottom
-        if config.bed == "rough_wall":
+        if config.bed is BedCondition.ROUGH_WALL:
             if grid.y_bottom != 0.0:
                 raise ValueError(f"grid.y_bottom = {grid.y_bottom!r} is not allowed with "
                                  "config.bed = 'rough_wall': must be 0")
@@ -163,7 +163,7 @@ class FlowModel:
     def wall_shear_velocity(self, U1: np.ndarray) -> np.ndarray:
         """Signed shear velocity of the bed wall function for first-cell velocities ``U1`` [m/s]."""
         cfg = self.config
-        if cfg.bed == "rough_wall":
+        if cfg.bed is BedCondition.ROUGH_WALL:
             return boundary.rough_wall_shear_velocity(U1, self._y1, cfg.roughness, cfg.constants.kappa)
         return boundary.smooth_wall_shear_velocity(U1, self._y1, cfg.viscosity, cfg.constants.kappa)
 

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from cfd.config import FlowConfig, KEpsilonConstants
+from cfd.config import BedCondition, FlowConfig, KEpsilonConstants
 from cfd.grid import Grid
 
-from coupling.config.settings import (FLOW_MODES, BedConfig, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
+from coupling.config.settings import (FLOW_MODES, BedConfig, BedKind, FlowKind, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
                      check_types)
 
 MAX_BED_GRAINS = 2.0e6  # frozen grains of the largest bed accepted
@@ -103,6 +103,7 @@ class CouplingConfig:
         check("coupling", "source_window", self.source_window, 0 <= self.source_window <= 100,
               "must be in [0, 100] s")
         check("coupling", "flow", self.flow, self.flow in FLOW_MODES, f"must be one of {', '.join(FLOW_MODES)}")
+        object.__setattr__(self, "flow", FlowKind(self.flow))
 
 
 @dataclass(frozen=True)
@@ -267,7 +268,7 @@ class Case:
         check("coupling", "interval", self.coupling.interval, abs(steps - round(steps)) < 1e-6 * steps
               and round(steps) >= 1,
               f"must be a positive whole multiple of dem.timestep = {self.dem.timestep} s")
-        check("bed", "kind", self.bed.kind, not (self.bed.kind == "erodible" and self.particles.model != "collision"),
+        check("bed", "kind", self.bed.kind, not (self.bed.kind is BedKind.ERODIBLE and self.particles.model != "collision"),
               "erodible needs particles.model = 'collision' (a deposit is a granular bed)")
         check("particles", "density", self.particles.density, self.particles.density > self.flow.density,
               f"must exceed the fluid density flow.density = {self.flow.density} kg/m3")
@@ -282,7 +283,7 @@ class Case:
         check("domain", "length_x", self.domain.length_x, bed_grains <= MAX_BED_GRAINS,
               f"with domain.width = {self.domain.width} m and particles.diameter = {d} m the frozen bed "
               f"needs {bed_grains:.3g} grains, more than {MAX_BED_GRAINS:.0f}: use a smaller domain or larger grains")
-        if self.bed.kind == "erodible":
+        if self.bed.kind is BedKind.ERODIBLE:
             thickness = self.bed.erodible_layers * 0.85 * 2.0 / math.sqrt(3.0) * (math.pi / 6.0) * d / 0.58
             check("bed", "erodible_layers", self.bed.erodible_layers, thickness <= 0.5 * self.flow.depth,
                   f"gives a deposit about {thickness:.4f} m thick, more than half the depth flow.depth = "
@@ -320,7 +321,10 @@ class Case:
         s = self.particles.density / self.flow.density
         return self.shear_velocity ** 2 / ((s - 1.0) * self.flow.gravity * self.particles.diameter)
 
-    def flow_config(self, bed: str = "rough_wall") -> FlowConfig:
+    def flow_config(self, bed: BedCondition | None = None) -> FlowConfig:
+        """The fluid's settings; the bed condition follows the bed kind unless given."""
+        if bed is None:
+            bed = BedCondition.ROUGH_WALL if self.bed.kind is BedKind.FIXED else BedCondition.NO_SLIP
         f = self.flow
         return FlowConfig(slope=f.slope, depth=f.depth, roughness=self.roughness, density=f.density,
                           viscosity=f.viscosity, gravity=f.gravity, surface=f.surface, bed=bed,

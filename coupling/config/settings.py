@@ -10,12 +10,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from enum import StrEnum
 from typing import Any
 
 MODELS = ("saltation", "collision")
 DRAG_LAWS = ("reference", "di_felice")
-BED_KINDS = ("fixed", "erodible")
-FLOW_MODES = ("kepsilon", "log_law", "still")
+
+
+class BedKind(StrEnum):
+    """The bed of a case (DESIGN 4.3): a fixed rough monolayer, or an erodible deposit on it."""
+
+    FIXED = "fixed"
+    ERODIBLE = "erodible"
+
+
+class FlowKind(StrEnum):
+    """What the fluid phase is: the two-way k-epsilon model, an imposed rough-wall log law
+    (one-way), or water at rest."""
+
+    KEPSILON = "kepsilon"
+    LOG_LAW = "log_law"
+    STILL = "still"
+
+
+BED_KINDS = tuple(k.value for k in BedKind)
+FLOW_MODES = tuple(k.value for k in FlowKind)
 
 
 class ConfigError(ValueError):
@@ -137,6 +156,7 @@ class BedConfig:
         s = "bed"
         check_types(self, s)
         check(s, "kind", self.kind, self.kind in BED_KINDS, f"must be one of {', '.join(BED_KINDS)}")
+        object.__setattr__(self, "kind", BedKind(self.kind))
         check(s, "crest_offset", self.crest_offset, 0 <= self.crest_offset <= 1, "must be in [0, 1] diameters")
         check(s, "erodible_layers", self.erodible_layers, 1 <= self.erodible_layers <= 40, "must be in [1, 40]")
         check(s, "settle_time", self.settle_time, 0.01 <= self.settle_time <= 10, "must be in [0.01, 10] s")

@@ -60,6 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfd.config import BedCondition
 from cfd.diagnostics import cell_velocity
 from cfd.grid import Grid
 from cfd.loglaw import LogLawFlow
@@ -67,6 +68,7 @@ from cfd.solver import FlowModel
 from cfd.state import Sources
 
 from coupling.config.case import Case
+from coupling.config.settings import FlowKind
 from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
 from coupling.kernels.drag import drag_force
@@ -179,13 +181,13 @@ class Coupler:
         self.bed_facts: BedFacts = self.dem.build() if restore is None else self.dem.restore(**restore)
         bottom = self.bed_facts.fluid_bottom
         self.grid = case.fluid_grid(y_bottom=bottom)
-        bed_condition = "rough_wall" if bottom == 0.0 else "no_slip"
-        self.flow_config = case.flow_config(bed=bed_condition)
-        if case.coupling.flow in ("log_law", "still"):
-            self.flow = LogLawFlow(self.grid, self.flow_config, still=case.coupling.flow == "still")
+        self.flow_config = case.flow_config()
+        self.rough_wall = self.flow_config.bed is BedCondition.ROUGH_WALL
+        if case.coupling.flow is not FlowKind.KEPSILON:
+            self.flow = LogLawFlow(self.grid, self.flow_config, still=case.coupling.flow is FlowKind.STILL)
         else:
             self.flow = FlowModel(self.grid, self.flow_config)
-            if bottom == 0.0 and restore is None:
+            if self.rough_wall and restore is None:
                 self.flow.solve_steady()
             elif restore is None:
                 # water at rest inside the deposit, the rough-wall log law above its surface:
@@ -275,7 +277,7 @@ class Coupler:
         U_c, V_c = cell_velocity(s.U, s.V)
         nu_t = self.flow.eddy_viscosity()
         u_star = None
-        if self.grid.y_bottom == 0.0:
+        if self.rough_wall:
             u_star = self.flow.wall_shear_velocity(U_c[0])
         dUdy = velocity_gradient(self.grid, U_c, u_star, self.flow_config.constants.kappa)
         return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy,
@@ -297,7 +299,7 @@ class Coupler:
         ids = lmp.atom_array("id")[mobile]
         x = pos[:, 0] % case.domain.length_x
         y = pos[:, 1] - self.dem.y_origin
-        roughness = self.flow_config.roughness if self.grid.y_bottom == 0.0 else None
+        roughness = self.flow_config.roughness if self.rough_wall else None
         _, names, stack = self._fluid_fields_cached()
         at = interpolate_stack(self.grid, names, stack, x, y, log_law_roughness=roughness)
         if self.comm is not None and self.comm.Get_size() > 1 and case.dispersion.enabled:
@@ -442,7 +444,7 @@ class Coupler:
             self.reset_budget()
         b = self._budget
         U1 = cell_velocity(self.flow.state.U, self.flow.state.V)[0][0]
-        if self.grid.y_bottom == 0.0:
+        if self.rough_wall:
             u_star = self.flow.wall_shear_velocity(U1)
             b["wall"] += float(np.mean(u_star * np.abs(u_star)))
         b["particles"] += float(np.sum((self.sources.F_x / (rho * (1.0 - self.sources.C))).mean(axis=1)

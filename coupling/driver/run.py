@@ -37,13 +37,14 @@ import numpy as np
 from cfd.diagnostics import cell_velocity
 
 from coupling.config.case import Case, case_from_dict
+from coupling.config.settings import BedKind
+from coupling.coupler import Coupler
 from coupling.driver.checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
-from coupling.coupler.coupler import Coupler
-from coupling.engine.liggghts import Liggghts, version_line
 from coupling.driver.output import RunFile, write_json_atomic
 from coupling.driver.simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
 from coupling.driver.statistics import ParticleStatistics
 from coupling.driver.supply import SupplyController, initial_grain_count
+from coupling.engine.liggghts import Liggghts, version_line
 
 log = logging.getLogger(__name__)
 
@@ -152,7 +153,7 @@ class Run:
                                         bin_width=d / 4.0, area=case.domain.length_x * case.domain.width,
                                         grain_volume=case.particles.volume,
                                         near_bed=c.bed_facts.crest_level - c.dem.y_origin + 0.75 * d)
-        fixed = case.bed.kind == "fixed"
+        fixed = case.bed.kind is BedKind.FIXED
         self.controller = SupplyController(case.supply.q_s, case.supply.tolerance, case.supply.control_window,
                                            case.supply.max_spinup, case.supply.min_spinup,
                                            case.max_grains, detect_capacity=case.particles.model == "collision")
@@ -275,7 +276,7 @@ class Run:
         fields = c.fluid_fields()
         U_c = fields["U"]
         reynolds = fields["nu_t"] * fields["dUdy"]
-        u_star = c.flow.wall_shear_velocity(U_c[0]) if c.grid.y_bottom == 0.0 else np.full(c.grid.nx, np.nan)
+        u_star = c.flow.wall_shear_velocity(U_c[0]) if c.rough_wall else np.full(c.grid.nx, np.nan)
         row = {"time": c.time, "phase": 1.0 if self.measuring else 0.0, "U": U_c.mean(axis=1),
                "V": fields["V"].mean(axis=1), "k": st.k.mean(axis=1),
                "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
@@ -495,7 +496,7 @@ class Run:
             "shields": float(case.shields),
             "q_s": float(stats.get("q_s", 0.0)),
             "q_s_std": float(stats.get("q_s_std", 0.0)),
-            "q_s_target": float(case.supply.q_s) if case.bed.kind == "fixed" else None,
+            "q_s_target": float(case.supply.q_s) if case.bed.kind is BedKind.FIXED else None,
             "Phi": float(stats.get("q_s", 0.0) / math.sqrt(s_rel * g * d ** 3)),
             "H_mean": _finite(stats.get("H_mean")),
             "H_max": _finite(stats.get("H_max")),

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.config.settings import BedConfig, DemConfig, DomainConfig, ParticleConfig, prime_seed
+from coupling.config.settings import BedConfig, BedKind, DemConfig, DomainConfig, ParticleConfig, prime_seed
 from coupling.engine.liggghts import Liggghts
 from coupling.engine.templates import render
 
@@ -145,7 +145,7 @@ class GranularBed:
         if particles.density <= fluid.density:
             raise ValueError(f"particles.density = {particles.density} must exceed the fluid density "
                              f"{fluid.density} kg/m3 (grains must sink)")
-        if bed.kind == "erodible" and particles.model != "collision":
+        if bed.kind is BedKind.ERODIBLE and particles.model != "collision":
             raise ValueError("bed.kind = 'erodible' needs particles.model = 'collision' "
                              "(an erodible bed is a granular deposit)")
         self.lmp = lmp
@@ -161,12 +161,12 @@ class GranularBed:
         area = domain.length_x * domain.width
         self.deposit_count = int(round(bed.erodible_layers * 0.85 * HEX_MONOLAYER * area / d ** 2))
         thickness = self.deposit_count * particles.volume / (POURED_FRACTION * area)
-        if bed.kind == "erodible" and thickness > 0.5 * fluid.depth:
+        if bed.kind is BedKind.ERODIBLE and thickness > 0.5 * fluid.depth:
             raise ValueError(f"bed.erodible_layers = {bed.erodible_layers} gives a deposit {thickness:.4f} m "
                              f"thick, more than half the depth {fluid.depth} m")
         self.deposit_fill = (self.y_wall + 1.2 * d, self.y_wall + 1.2 * d + 2.0 * thickness + 2 * d)
-        deposit_top = self.deposit_fill[1] if bed.kind == "erodible" else self.y_wall + d
-        self.y_high = max(deposit_top, self.y_wall + d + thickness * (bed.kind == "erodible")
+        deposit_top = self.deposit_fill[1] if bed.kind is BedKind.ERODIBLE else self.y_wall + d
+        self.y_high = max(deposit_top, self.y_wall + d + thickness * (bed.kind is BedKind.ERODIBLE)
                           + fluid.depth) + 2 * d
         self.y_origin = 0.0
         self.inertial_density = particles.inertial_density(fluid.density)
@@ -196,7 +196,7 @@ class GranularBed:
         self.lmp.commands(render("bed_freeze"))
         self._model_settings()
         n_deposit = 0
-        if self.bed.kind == "erodible":
+        if self.bed.kind is BedKind.ERODIBLE:
             n_deposit = self._deposit(area, steps)
         self.facts = self.measure_bed(n_deposit)
         self.y_origin = self.facts.y_origin

@@ -57,6 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coupling.config.settings import BedKind
+
 log = logging.getLogger(__name__)
 
 HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
@@ -130,7 +132,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
         with Liggghts(workdir / f"liggghts.{rank}.log", comm=comm, journal=workdir / f"journal.{rank}.in") as lmp:
             c = Coupler(case, lmp)
             d = case.particles.diameter
-            if case.bed.kind == "fixed":
+            if case.bed.kind is BedKind.FIXED:
                 U_c = c.fluid_fields()["U"]
                 n0 = case.supply.initial_grains or initial_grain_count(
                     case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,

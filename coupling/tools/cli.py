@@ -17,6 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from coupling.config.settings import BedKind
 from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun
 
 EXIT_USAGE = 2
@@ -322,7 +323,7 @@ def cmd_check(args) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         with Liggghts(Path(tmp) / "liggghts.log", journal=Path(tmp) / "journal.in") as lmp:
             coupler = Coupler(case, lmp)
-            if case.bed.kind == "fixed":
+            if case.bed.kind is BedKind.FIXED:
                 coupler.add_grains(max(1, min(case.supply.initial_grains or 20, 200)))
             for _ in range(args.intervals):
                 coupler.step()
