@@ -45,9 +45,19 @@ def cell_velocity(U: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return 0.5 * (U + np.roll(U, -1, axis=1)), 0.5 * (V[1:] + V[:-1])
 
 
-def velocity_gradient(grid: Grid, U: np.ndarray) -> np.ndarray:
+def face_velocity_gradient(grid: Grid, U: np.ndarray) -> np.ndarray:
     """dU/dy on the interior y-faces [1/s], shape (ny - 1, nx)."""
     return (U[1:] - U[:-1]) / centre_spacing(grid)
+
+
+def centre_velocity_gradient(grid: Grid, U_c: np.ndarray, u_star: np.ndarray | None, kappa: float) -> np.ndarray:
+    """dU/dy at the cell centres [1/s], shape (ny, nx): second-order differences of the
+    cell-centred U_c; at the first centre of a rough wall (``u_star`` given) the wall
+    function's log-law gradient u*/(kappa y_1)."""
+    dUdy = np.gradient(U_c, grid.y_centres, axis=0)
+    if u_star is not None:
+        dUdy[0] = boundary.wall_velocity_gradient(np.abs(u_star), grid.y_centres[0] - grid.y_bottom, kappa)
+    return dUdy
 
 
 def face_diffusivity(nu_t: np.ndarray, viscosity: float) -> np.ndarray:
@@ -65,12 +75,12 @@ def reynolds_stress(grid: Grid, U: np.ndarray, nu_t: np.ndarray, viscosity: floa
     face diffusivity less the viscosity, so that -<uv> + nu dU/dy is exactly
     the discrete total stress.
     """
-    return (face_diffusivity(nu_t, viscosity) - viscosity) * velocity_gradient(grid, U)
+    return (face_diffusivity(nu_t, viscosity) - viscosity) * face_velocity_gradient(grid, U)
 
 
 def viscous_stress(grid: Grid, U: np.ndarray, viscosity: float) -> np.ndarray:
     """Viscous shear stress nu dU/dy on the interior y-faces [m2/s2], shape (ny - 1, nx)."""
-    return viscosity * velocity_gradient(grid, U)
+    return viscosity * face_velocity_gradient(grid, U)
 
 
 def bed_shear_velocity(grid: Grid, U: np.ndarray, config: FlowConfig) -> np.ndarray:
@@ -106,7 +116,7 @@ def kappa_diagnostic(grid: Grid, U: np.ndarray, u_star: float, kappa: float = 0.
     y is the height above the bed level y = 0.
     """
     y = grid.y_faces[1:-1, None]
-    return kappa * y * velocity_gradient(grid, U) / u_star
+    return kappa * y * face_velocity_gradient(grid, U) / u_star
 
 
 def log_law_velocity(y: np.ndarray, u_star: float, roughness: float, kappa: float = 0.41) -> np.ndarray:

@@ -15,7 +15,7 @@ from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
 from coupling.engine.bed import MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
-from coupling import verify
+from coupling.tools import verify
 
 SMALL = {"domain": {"length_x": 0.1, "width": 0.03}}
 

@@ -214,7 +214,7 @@ def test_template_field_left_unfilled_is_a_clear_error():
 
 
 def test_missing_library_says_how_to_install(monkeypatch, tmp_path):
-    from coupling import liggghts
+    from coupling.engine import liggghts
 
     monkeypatch.setenv("LIGGGHTS_LIBRARY", str(tmp_path / "libliggghts.so"))
     with pytest.raises(liggghts.LiggghtsNotFound, match="apt-get install liggghts"):

@@ -61,8 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cfd.config import BedCondition
-from cfd.diagnostics import cell_velocity
-from cfd.grid import Grid
+from cfd.diagnostics import cell_velocity, centre_velocity_gradient
 from cfd.loglaw import LogLawFlow
 from cfd.solver import FlowModel
 from cfd.state import Sources
@@ -116,15 +115,6 @@ class GrainSample:
     fluid_u: np.ndarray
     fluid_v: np.ndarray
     drag: np.ndarray
-
-
-def velocity_gradient(grid: Grid, U_c: np.ndarray, u_star: np.ndarray | None, kappa: float) -> np.ndarray:
-    """dU/dy at the cell centres; at the first centre the wall function's u*/(kappa y_1)."""
-    dUdy = np.gradient(U_c, grid.y_centres, axis=0)
-    if u_star is not None:
-        y1 = grid.y_centres[0] - grid.y_bottom
-        dUdy[0] = np.abs(u_star) / (kappa * y1)
-    return dUdy
 
 
 def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, other: np.ndarray,
@@ -279,7 +269,7 @@ class Coupler:
         u_star = None
         if self.rough_wall:
             u_star = self.flow.wall_shear_velocity(U_c[0])
-        dUdy = velocity_gradient(self.grid, U_c, u_star, self.flow_config.constants.kappa)
+        dUdy = centre_velocity_gradient(self.grid, U_c, u_star, self.flow_config.constants.kappa)
         return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy,
                 "C": self.concentration}
 

@@ -191,16 +191,15 @@ def _clear_water(case: Case):
 
 
 def check_fluctuations() -> list[dict]:
-    from cfd.diagnostics import cell_velocity
+    from cfd.diagnostics import cell_velocity, centre_velocity_gradient
 
-    from coupling.coupler.coupler import velocity_gradient
     from coupling.kernels.dispersion import EddyDispersion
 
     case = Case()
     flow = _clear_water(case)
     grid = flow.grid
     U_c = cell_velocity(flow.state.U, flow.state.V)[0]
-    dUdy = velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
+    dUdy = centre_velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
     j = int(np.argmin(np.abs(grid.y_centres - 0.2 * case.flow.depth)))
     k, eps = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0])
     nu_t, g = float(flow.eddy_viscosity()[j, 0]), float(dUdy[j, 0])
