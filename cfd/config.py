@@ -38,6 +38,20 @@ class BedCondition(StrEnum):
 BED_CONDITIONS = tuple(c.value for c in BedCondition)
 
 
+def flow_condition_checks(slope, depth, roughness, density, viscosity, gravity, surface) -> list[tuple]:
+    """The allowed ranges of the flow condition, one definition for ``FlowConfig`` and the
+    ``[flow]`` table of a case: (name, value, ok, allowed) for each setting."""
+    return [
+        ("slope", slope, 0.0 < slope < 0.5, "in (0, 0.5)"),
+        ("depth", depth, 0.002 <= depth <= 100.0, "in [0.002, 100] m"),
+        ("roughness", roughness, 0.0 < roughness < depth, f"in (0, depth = {depth}) m"),
+        ("density", density, 1.0 <= density <= 2.0e4, "in [1, 2e4] kg/m3"),
+        ("viscosity", viscosity, 0.0 < viscosity <= 1.0, "in (0, 1] m2/s"),
+        ("gravity", gravity, 0.1 <= gravity <= 100.0, "in [0.1, 100] m/s2"),
+        ("surface", surface, surface in SURFACE_CONDITIONS, f"one of {SURFACE_CONDITIONS}"),
+    ]
+
+
 def _check(owner: str, checks: list[tuple[str, object, bool, str]]) -> None:
     for name, value, ok, allowed in checks:
         if not ok:
@@ -141,16 +155,8 @@ class FlowConfig:
     def __post_init__(self) -> None:
         _check(
             "FlowConfig",
-            [
-                ("slope", self.slope, 0.0 < self.slope < 0.5, "in (0, 0.5)"),
-                ("depth", self.depth, 0.0 < self.depth <= 100.0, "in (0, 100] m"),
-                ("roughness", self.roughness, 0.0 < self.roughness < self.depth,
-                 f"in (0, depth = {self.depth}) m"),
-                ("density", self.density, 1.0 <= self.density <= 2.0e4, "in [1, 2e4] kg/m3"),
-                ("viscosity", self.viscosity, 0.0 < self.viscosity <= 1.0, "in (0, 1] m2/s"),
-                ("gravity", self.gravity, 0.0 < self.gravity <= 100.0, "in (0, 100] m/s2"),
-                ("surface", self.surface, self.surface in SURFACE_CONDITIONS,
-                 f"one of {SURFACE_CONDITIONS}"),
+            flow_condition_checks(self.slope, self.depth, self.roughness, self.density, self.viscosity,
+                                  self.gravity, self.surface) + [
                 ("bed", self.bed, self.bed in BED_CONDITIONS, f"one of {BED_CONDITIONS}"),
                 ("sediment_density", self.sediment_density,
                  0.0 < self.sediment_density <= 2.5e4, "in (0, 2.5e4] kg/m3"),

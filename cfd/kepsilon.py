@@ -34,6 +34,12 @@ from cfd.config import FlowConfig, KEpsilonConstants
 from cfd.grid import Grid
 from cfd.operators import centre_spacing, log_mean_interior_y_faces, shift_x, to_x_faces
 
+# Floors that keep the closure finite where the turbulence vanishes (inside a deposit, at
+# rest): one set for the solver and the imposed flows of cfd.loglaw.
+K_FLOOR = 1e-10  # [m2/s2]
+EPS_FLOOR = 1e-12  # [m2/s3]
+NU_T_FLOOR = 1e-9  # [m2/s]
+
 
 def eddy_viscosity(k: np.ndarray, eps: np.ndarray, constants: KEpsilonConstants) -> np.ndarray:
     """Eddy viscosity nu_t = C_mu k^2/eps [m2/s]."""

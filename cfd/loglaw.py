@@ -19,12 +19,12 @@ import math
 
 import numpy as np
 
-from cfd.config import FlowConfig
+from cfd.config import FlowConfig, KEpsilonConstants
+from cfd.diagnostics import log_law_velocity
+from cfd.kepsilon import K_FLOOR, NU_T_FLOOR
 from cfd.grid import Grid
 from cfd.state import FlowState, Sources
 
-NU_T_FLOOR = 1e-9  # [m2/s], keeps eps finite at the lid and inside the bed
-K_FLOOR = 1e-12  # [m2/s2], k inside the bed
 
 
 def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowState:
@@ -34,7 +34,7 @@ def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowStat
     h = config.depth
     y = np.broadcast_to(grid.y_centres[:, None], (grid.ny, grid.nx))
     y0 = config.roughness / 30.0
-    U = np.where(y > y0, u_star / kappa * np.log(np.maximum(y, y0) / y0), 0.0)
+    U = np.where(y > y0, log_law_velocity(np.maximum(y, y0), u_star, config.roughness, kappa), 0.0)
     # inside the bed (y <= k_s/30, an erodible deposit) the water is at rest: no turbulence
     k = np.where(y > y0, 4.78 * u_star ** 2 * np.exp(-2.0 * np.maximum(y, 0.0) / h), K_FLOOR)
     nu_t = np.where(y > y0, np.maximum(kappa * u_star * y * (1.0 - y / h), NU_T_FLOOR), NU_T_FLOOR)
@@ -44,10 +44,11 @@ def log_law_state(grid: Grid, config: FlowConfig, time: float = 0.0) -> FlowStat
 
 
 def still_water_state(grid: Grid, time: float = 0.0) -> FlowState:
-    """Water at rest: U = V = 0 and a vanishing turbulence (k = 1e-12 m2/s2, nu_t = 1e-12 m2/s)."""
+    """Water at rest: U = V = 0 and a vanishing turbulence (k and nu_t at the floors of
+    ``cfd.kepsilon``)."""
     shape = (grid.ny, grid.nx)
-    k = np.full(shape, 1e-12)
-    eps = 0.09 * k ** 2 / 1e-12
+    k = np.full(shape, K_FLOOR)
+    eps = KEpsilonConstants().C_mu * k ** 2 / NU_T_FLOOR
     return FlowState(U=np.zeros(shape), V=np.zeros((grid.ny + 1, grid.nx)), k=k, eps=eps,
                      P=np.zeros(shape), time=time)
 

@@ -60,7 +60,7 @@ import numpy as np
 from cfd import boundary
 from cfd.config import BedCondition, FlowConfig
 from cfd.grid import Grid
-from cfd.kepsilon import buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
+from cfd.kepsilon import EPS_FLOOR, K_FLOOR, buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
 from cfd.linalg import PoissonSolver, solve_tridiagonal
 from cfd.operators import (centre_spacing, divergence, inverse_square_cell_mean_ratio,
                            log_mean_interior_y_faces, power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
@@ -69,8 +69,6 @@ from cfd.state import FlowState, Sources
 
 logger = logging.getLogger(__name__)
 
-K_FLOOR = 1e-10  # [m2/s2]
-EPS_FLOOR = 1e-12  # [m2/s3]
 
 
 def initial_state(grid: Grid, config: FlowConfig) -> FlowState:

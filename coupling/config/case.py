@@ -31,8 +31,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from cfd.config import BedCondition, FlowConfig, KEpsilonConstants
+from cfd.config import BedCondition, FlowConfig, KEpsilonConstants, flow_condition_checks
 from cfd.grid import Grid
+
+from coupling.config.packing import deposit_grains, deposit_thickness, monolayer_grains, poured_bed_grains
 
 from coupling.config.settings import (FLOW_MODES, BedConfig, BedKind, FlowKind, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
                      check_types)
@@ -211,7 +213,10 @@ class OutputConfig:
 
 @dataclass(frozen=True)
 class FlowSettings:
-    """The flow condition as a case file gives it (``[flow]``); see ``cfd.config.FlowConfig``.
+    """The flow condition as a case file gives it (``[flow]``): the settings of
+    ``cfd.config.FlowConfig`` that a case chooses, with the same allowed ranges
+    (``cfd.config.flow_condition_checks``); ``Case.flow_config`` completes it with the bed
+    condition and the sediment density.
 
     ``roughness`` 0 means: equal to the grain diameter (DESIGN 3.1).
     """
@@ -226,15 +231,13 @@ class FlowSettings:
 
     def __post_init__(self) -> None:
         check_types(self, "flow")
-        check("flow", "slope", self.slope, 0 < self.slope < 0.5, "must be in (0, 0.5)")
-        check("flow", "depth", self.depth, 0.002 <= self.depth <= 100, "must be in [0.002, 100] m")
-        check("flow", "roughness", self.roughness, 0 <= self.roughness < self.depth,
-              "must be in [0, depth) m (0 = the grain diameter)")
-        check("flow", "density", self.density, 1 <= self.density <= 5000, "must be in [1, 5000] kg/m3")
-        check("flow", "viscosity", self.viscosity, 1e-8 <= self.viscosity <= 1e-2, "must be in [1e-8, 1e-2] m2/s")
-        check("flow", "gravity", self.gravity, 0.1 <= self.gravity <= 100, "must be in [0.1, 100] m/s2")
-        check("flow", "surface", self.surface, self.surface in ("damped", "symmetry"),
-              "must be one of damped, symmetry")
+        # the ranges of cfd.config.FlowConfig; roughness 0 stands for the grain diameter
+        roughness = self.roughness if self.roughness != 0 else 0.5 * self.depth
+        for name, value, ok, allowed in flow_condition_checks(self.slope, self.depth, roughness, self.density,
+                                                              self.viscosity, self.gravity, self.surface):
+            if name == "roughness":
+                value, allowed = self.roughness, f"in [0, depth = {self.depth}) m (0 = the grain diameter)"
+            check("flow", name, value, ok, f"must be {allowed}")
 
 
 SECTIONS: dict[str, type] = {
@@ -279,12 +282,13 @@ class Case:
               f"must be at least 4 grain diameters ({4 * d} m)")
         check("domain", "width", self.domain.width, self.domain.width >= 4 * d,
               f"must be at least 4 grain diameters ({4 * d} m)")
-        bed_grains = 1.15 * 2.0 / math.sqrt(3.0) * self.domain.length_x * self.domain.width / d ** 2
+        bed_grains = poured_bed_grains(self.domain.length_x * self.domain.width, d)
         check("domain", "length_x", self.domain.length_x, bed_grains <= MAX_BED_GRAINS,
               f"with domain.width = {self.domain.width} m and particles.diameter = {d} m the frozen bed "
               f"needs {bed_grains:.3g} grains, more than {MAX_BED_GRAINS:.0f}: use a smaller domain or larger grains")
         if self.bed.kind is BedKind.ERODIBLE:
-            thickness = self.bed.erodible_layers * 0.85 * 2.0 / math.sqrt(3.0) * (math.pi / 6.0) * d / 0.58
+            area = self.domain.length_x * self.domain.width
+            thickness = deposit_thickness(deposit_grains(self.bed.erodible_layers, area, d), area, d)
             check("bed", "erodible_layers", self.bed.erodible_layers, thickness <= 0.5 * self.flow.depth,
                   f"gives a deposit about {thickness:.4f} m thick, more than half the depth flow.depth = "
                   f"{self.flow.depth} m")
@@ -305,7 +309,7 @@ class Case:
         if self.supply.max_grains:
             return self.supply.max_grains
         area = self.domain.length_x * self.domain.width
-        return int(3 * 2.0 / math.sqrt(3.0) * area / self.particles.diameter ** 2)
+        return int(3 * monolayer_grains(area, self.particles.diameter))
 
     @property
     def steps_per_interval(self) -> int:

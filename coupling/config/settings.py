@@ -13,6 +13,10 @@ from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import Any
 
+#: Frontal-area and volume coefficients of a sphere: area A_2 d^2, volume A_3 d^3 (DESIGN 4.1).
+A_2 = math.pi / 4.0
+A_3 = math.pi / 6.0
+
 MODELS = ("saltation", "collision")
 DRAG_LAWS = ("reference", "di_felice")
 
@@ -124,7 +128,7 @@ class ParticleConfig:
     @property
     def volume(self) -> float:
         """Grain volume A_3 d^3 [m^3]."""
-        return math.pi / 6.0 * self.diameter ** 3
+        return A_3 * self.diameter ** 3
 
     def inertial_density(self, fluid_density: float) -> float:
         """Density given to the DEM spheres, sigma + C_M rho [kg/m^3]."""

@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import math
 
+from cfd.config import KEpsilonConstants
+from cfd.diagnostics import log_law_velocity
+
 from coupling.config.case import Case
 from coupling.config.settings import ConfigError
 
@@ -70,7 +73,8 @@ def preflight(case: Case) -> list[str]:
                           f"grain response time {tau:.3e} s: use coupling.interval <= "
                           f"{MAX_INTERVAL_OVER_RESPONSE * tau:.2e} s (a whole multiple of dem.timestep)")
     if case.grid.nx > 1:
-        u_max = 1.5 * case.shear_velocity / 0.41 * math.log(30.0 * case.flow.depth / case.roughness)
+        u_max = 1.5 * log_law_velocity(case.flow.depth, case.shear_velocity, case.roughness,
+                                       KEpsilonConstants().kappa)
         dx = case.domain.length_x / case.grid.nx
         cfl = u_max * interval / dx
         if cfl > MAX_CFL:

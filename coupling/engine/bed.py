@@ -25,18 +25,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.config.settings import BedConfig, BedKind, DemConfig, DomainConfig, ParticleConfig, prime_seed
+from coupling.config.settings import A_2, BedConfig, BedKind, DemConfig, DomainConfig, ParticleConfig, prime_seed
 from coupling.engine.liggghts import Liggghts
+from coupling.config.packing import deposit_grains, deposit_thickness, poured_bed_grains
 from coupling.engine.templates import render
 
 log = logging.getLogger(__name__)
 
 BED_TYPE = 1
 MOBILE_TYPE = 2
-# densest monolayer of equal spheres: hexagonal, 2 / (sqrt(3) d^2) per unit area
-HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
-# volume fraction assumed for a freshly poured deposit when sizing it
-POURED_FRACTION = 0.58
 # runs between restarts of the engine log and the journal (each run adds a few lines)
 LOG_ROTATION_RUNS = 2000
 # response time [s] of the viscous damping that stands for the water while a deposit settles
@@ -159,8 +156,8 @@ class GranularBed:
         self.radius = 0.5 * d
         self.y_wall = bed.crest_offset * d - d
         area = domain.length_x * domain.width
-        self.deposit_count = int(round(bed.erodible_layers * 0.85 * HEX_MONOLAYER * area / d ** 2))
-        thickness = self.deposit_count * particles.volume / (POURED_FRACTION * area)
+        self.deposit_count = deposit_grains(bed.erodible_layers, area, d)
+        thickness = deposit_thickness(self.deposit_count, area, d)
         if bed.kind is BedKind.ERODIBLE and thickness > 0.5 * fluid.depth:
             raise ValueError(f"bed.erodible_layers = {bed.erodible_layers} gives a deposit {thickness:.4f} m "
                              f"thick, more than half the depth {fluid.depth} m")
@@ -184,7 +181,7 @@ class GranularBed:
         self.lmp.commands(render("box", length_x=self.domain.length_x, width=self.domain.width,
                                  y_low=self.y_wall - 0.01 * d, y_high=self.y_high))
         self._common_settings()
-        n_insert = int(math.ceil(1.15 * HEX_MONOLAYER * area / d ** 2))
+        n_insert = poured_bed_grains(area, d)
         self.lmp.commands(render(
             "bed_fixed", length_x=self.domain.length_x, width=self.domain.width,
             y_wall=self.y_wall, y_fill_top=self.y_wall + 3.0 * d, y_high=self.y_high,
@@ -371,7 +368,7 @@ class GranularBed:
             surface = crest
         area = self.domain.length_x * self.domain.width
         packing = n_bed / area
-        coverage = packing * math.pi / 4.0 * self.particles.diameter ** 2
+        coverage = packing * A_2 * self.particles.diameter ** 2
         y_origin = surface - self.bed.crest_offset * self.particles.diameter
         return BedFacts(int(n_bed), crest, packing, coverage, surface, y_origin, int(n_deposit))
 

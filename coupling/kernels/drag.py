@@ -51,13 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-#: Frontal area coefficient A_2 = pi/4 and volume coefficient A_3 = pi/6 of a sphere.
-A_2 = np.pi / 4.0
-A_3 = np.pi / 6.0
-
-#: Names of the implemented drag laws.
-DRAG_LAW_NAMES = ("reference", "di_felice")
-
+from coupling.config.settings import A_2, A_3, DRAG_LAWS
 
 @dataclass(frozen=True)
 class DragLaw:
@@ -77,9 +71,9 @@ class DragLaw:
     c_d_infinity: float = 0.4
 
     def __post_init__(self) -> None:
-        if self.name not in DRAG_LAW_NAMES:
+        if self.name not in DRAG_LAWS:
             raise ValueError(
-                f"drag law name = {self.name!r} is not allowed: must be one of {DRAG_LAW_NAMES}"
+                f"drag law name = {self.name!r} is not allowed: must be one of {DRAG_LAWS}"
             )
         if not (np.isfinite(self.c_d_infinity) and self.c_d_infinity >= 0.0):
             raise ValueError(
@@ -93,7 +87,7 @@ class DragLaw:
             return law
         if isinstance(law, str):
             return cls(name=law)
-        raise TypeError(f"drag law must be a DragLaw or one of {DRAG_LAW_NAMES}, got {law!r}")
+        raise TypeError(f"drag law must be a DragLaw or one of {DRAG_LAWS}, got {law!r}")
 
 
 def reference_drag_coefficient(re_p, c_d_infinity: float = 0.4):

@@ -57,11 +57,11 @@ from pathlib import Path
 
 import numpy as np
 
+from coupling.config.packing import DEPOSIT_LAYER_FILL, HEX_MONOLAYER
 from coupling.config.settings import BedKind
 
 log = logging.getLogger(__name__)
 
-HEX_MONOLAYER = 2.0 / math.sqrt(3.0)
 FROZEN_PER_AREA = 0.975  # frozen grains per d^2 of bed area left by the bed builder (measured)
 BUILD_YIELD = 0.88  # grains built / grains predicted from the nominal counts (measured, 1e3-5e4 grains)
 DEPOSIT_LAYERS = 3
@@ -88,7 +88,7 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
     from coupling.config.case import Case
 
     d = 0.005
-    per_area = BUILD_YIELD * (FROZEN_PER_AREA + DEPOSIT_LAYERS * 0.85 * HEX_MONOLAYER) / d ** 2
+    per_area = BUILD_YIELD * (FROZEN_PER_AREA + DEPOSIT_LAYERS * DEPOSIT_LAYER_FILL * HEX_MONOLAYER) / d ** 2
     area = grains / per_area
     width = min(max(math.sqrt(area / 4.0), 0.03), 0.15)
     length = max(area / width, 4 * d)
