@@ -7,12 +7,15 @@ the tolerances are stated where they are used.
 from __future__ import annotations
 
 import math
+import sys
+import threading
 
 import numpy as np
 import pytest
 
 from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
+from coupling.coupler.overlap import GIL_SWITCH_INTERVAL
 from coupling.engine.bed import MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools import verify
@@ -57,8 +60,7 @@ def _flying_grains(c: Coupler, n: int):
 @pytest.mark.parametrize("model", ["saltation", "collision"])
 def test_grain_contacts_only_in_the_collision_model(tmp_path, model):
     case = small_case(particles={"model": model})
-    with Liggghts(tmp_path / "log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         # a dense cloud: 150 grains in 0.1 x 0.03 x 0.02 m (about 9 % solid fraction)
         _flying_grains(c, 150)
         contacts = []
@@ -74,17 +76,25 @@ def test_grain_contacts_only_in_the_collision_model(tmp_path, model):
         assert max(contacts) > 0
 
 
-def _positions(tmp_path, name, seed, overlap=True):
+def _positions(tmp_path, name, seed, overlap=True, seen=None):
+    """Grain positions and U after 100 intervals; ``seen`` (a list) gets the switch interval
+    and the thread of every interval hook, and the switch interval before and after."""
     case = small_case(run={"seed": seed, "overlap": overlap})
-    with Liggghts(tmp_path / f"{name}.log") as lmp:
-        c = Coupler(case, lmp)
-        assert (c._worker is not None) == overlap
+    seen = [] if seen is None else seen
+    before = sys.getswitchinterval()
+    with Liggghts(tmp_path / f"{name}.log") as lmp, Coupler(case, lmp) as c:
+        assert sys.getswitchinterval() == before  # the constructor leaves the process alone
+        assert (c.worker is not None) == overlap
+        c.add_interval_hook(lambda cc: seen.append((sys.getswitchinterval(), threading.current_thread().name)))
         _flying_grains(c, 40)
         for _ in range(100):
             c.step()
+        seen.append(("after", sys.getswitchinterval()))
         ids = lmp.atom_array("id")
         order = np.argsort(ids)
-        return lmp.atom_array("x")[order].copy(), c.flow.state.U.copy()
+        result = lmp.atom_array("x")[order].copy(), c.flow.state.U.copy()
+    seen.append(("threads", [t.name for t in threading.enumerate()]))
+    return result
 
 
 def test_same_seed_gives_identical_results(tmp_path):
@@ -97,16 +107,26 @@ def test_same_seed_gives_identical_results(tmp_path):
 
 def test_overlapping_fluid_and_dem_changes_nothing(tmp_path):
     """run.overlap advances the fluid in a worker thread while LIGGGHTS runs: the
-    results must be bit-identical to the sequential order."""
-    x1, U1 = _positions(tmp_path, "a", seed=5, overlap=True)
-    x2, U2 = _positions(tmp_path, "b", seed=5, overlap=False)
+    results must be bit-identical to the sequential order. The lowered switch interval
+    holds only while an overlapped interval runs, and closing the coupler ends the thread."""
+    before = sys.getswitchinterval()
+    seen_overlap, seen_serial = [], []
+    x1, U1 = _positions(tmp_path, "a", seed=5, overlap=True, seen=seen_overlap)
+    x2, U2 = _positions(tmp_path, "b", seed=5, overlap=False, seen=seen_serial)
     assert np.array_equal(x1, x2) and np.array_equal(U1, U2)
+    hooks = seen_overlap[:-2]
+    assert len(hooks) == 100
+    # the interpreter keeps the switch interval in whole microseconds
+    lowered = pytest.approx(min(before, GIL_SWITCH_INTERVAL), abs=1e-6)
+    assert all(switch == lowered and thread.startswith("bedload-fluid") for switch, thread in hooks), hooks[:3]
+    assert all(switch == before and thread == threading.main_thread().name for switch, thread in seen_serial[:-2])
+    assert seen_overlap[-2] == ("after", before) and seen_serial[-2] == ("after", before)
+    assert not any(name.startswith("bedload-fluid") for name in seen_overlap[-1][1])
 
 
 def test_one_way_log_law_flow_is_not_changed_by_the_grains(tmp_path):
     case = small_case(coupling={"flow": "log_law"})
-    with Liggghts(tmp_path / "log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         U0 = c.flow.state.U.copy()
         _flying_grains(c, 60)
         for _ in range(100):
@@ -126,8 +146,7 @@ def test_erodible_bed_under_log_law_flow(tmp_path):
     case = small_case(particles={"model": "collision", "drag_law": "di_felice"},
                       bed={"kind": "erodible", "erodible_layers": 3},
                       flow={"slope": 0.05, "depth": 0.04}, coupling={"flow": "log_law"}, supply={"q_s": 0.0})
-    with Liggghts(tmp_path / "log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         assert c.bed_facts.n_deposit > 300
         assert c.grid.y_bottom < 0.0
         for _ in range(200):
@@ -145,8 +164,7 @@ def test_two_way_coupling_slows_the_flow_and_the_budget_closes(tmp_path):
     x-momentum budget of the fluid column (body force, bed shear, integrated particle force
     F_x/(rho(1-C)), tendency) closes within 1 % of the body force over a 1 s window."""
     case = small_case(supply={"q_s": 0.0})
-    with Liggghts(tmp_path / "log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         U_clear = float(np.sum(c.flow.state.U[:, 0] * c.grid.dy) / case.flow.depth)
         _flying_grains(c, 80)
         for _ in range(1000):

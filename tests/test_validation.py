@@ -290,8 +290,7 @@ def test_grains_that_leave_the_domain_are_counted(tmp_path):
     from coupling.engine.liggghts import Liggghts
 
     case = Case().replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
-    with Liggghts(tmp_path / "log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         c.add_grains(10)
         c.step()
         assert c.grains_lost == 0

@@ -85,7 +85,7 @@ class CouplingConfig:
         Average the particle sources along x before they reach the fluid.
     drag_integration : str
         ``implicit`` (the drag held over an interval is implicit in the grain velocity,
-        stable in a dense deposit; ``coupling.coupler.coupler.implicit_drag``) or ``explicit``.
+        stable in a dense deposit; ``coupling.coupler.grains.implicit_drag``) or ``explicit``.
     """
 
     interval: float = 1.0e-3

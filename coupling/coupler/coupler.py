@@ -1,149 +1,114 @@
 """The coupler: the one object that knows both phases, and owns the order of an interval.
 
-One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM:
+One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM, is ``Coupler.step``:
 
 1. read the mobile grains from LIGGGHTS (zero-copy views, fetched anew each interval);
 2. interpolate U, V, k, eps, nu_t, dU/dy to the grains; draw the turbulent fluctuations;
 3. compute the drag F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r, u_r = U + u' - u_p (held over the
-   interval implicitly in the grain velocity: ``implicit_drag``), and write it to the drag
-   hook;
+   interval implicitly in the grain velocity: ``grains.implicit_drag``), and write it to the
+   drag hook;
 4. advance LIGGGHTS n_DEM steps;
 5. project to the cells: the impulse each grain received from the drag, the grain volumes
    and the particle turbulence source;
-6. average the sources in time and advance the fluid by dt_c;
-7. record statistics (the callers' business: see ``coupling.driver.statistics``).
+6. average the sources in time (``sources.SourceAverage``) and advance the fluid by dt_c;
+7. record statistics (the callers' business: interval hooks, ``coupling.driver.statistics``).
 
 Momentum exchange. Velocity Verlet gives the first half-kick of a run with the force of
-the previous step: without a setup run, the drag written now acts for (n_DEM - 1/2)
-steps and the previous drag for the first half step. The coupler accounts for exactly
-that, so the impulse the fluid loses in an interval is the impulse LIGGGHTS gave the
-grains, to round-off (the spanwise drag component has no counterpart in the spanwise-
-averaged fluid; its mean vanishes by symmetry).
+the previous step (``grains.interval_impulse``); the coupler accounts for exactly that, so
+the impulse the fluid loses in an interval is the impulse LIGGGHTS gave the grains, to
+round-off (the spanwise drag component has no counterpart in the spanwise-averaged fluid;
+its mean vanishes by symmetry). The source averaging delivers the instantaneous total
+force every interval (averaged shape, exact momentum).
 
-Source averaging. The fluid receives the running average (time constant
-``source_window``) of the projected sources, corrected by a zero-sum redistribution so
-that the total force it receives in each interval is the instantaneous total: averaged
-shape, exact momentum. The correction is spread with the averaged grain volume.
+The collaborators, each in its own module:
 
-MPI. Each rank handles its own grains; the cell totals (a few hundred numbers) are
-summed over the ranks, and every rank advances an identical fluid. Each rank draws the
-fluctuations of its grains from its own random stream (seeded with the rank), so that
-grains on different ranks are not given the same draws; the held eddy of a grain that
-moved to another rank goes with it (``coupling.kernels.handover``).
+- ``ranks.Ranks``: sums over the MPI ranks. Each rank handles its own grains and draws
+  their fluctuations from its own random stream (seeded with the rank); the held eddy of a
+  grain that moved to another rank goes with it (``coupling.kernels.handover``); every rank
+  advances an identical fluid.
+- ``overlap.OverlapWorker`` (``run.overlap``, serial runs): steps 5 and 6 use only what
+  steps 1-3 read and computed, never the engine, so a worker thread does them, the fluid
+  fields of the next interpolation and the interval hooks while LIGGGHTS runs step 4 in the
+  calling thread. The order of every floating-point operation is that of the sequential
+  step: the results are bit-identical (``tests/test_coupling.py``). On several MPI ranks
+  every core runs a rank, and the reductions of step 5 would meet LIGGGHTS' own on the same
+  communicator, so there the step is sequential.
+- ``timing.Timings``: ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in
+  the calling thread in the DEM (``run N``), in the exchange (reading the grains,
+  interpolation, fluctuations, drag, and without overlap projection, reduction over the
+  ranks, source averaging), in the fluid step and in the hooks; ``Coupler.concurrent_timings``
+  the exchange, fluid and hook work of the worker thread.
+- ``budget.ColumnBudget``: the x-momentum budget of the fluid column.
+- ``fields.FluidFieldCache``: the fluid fields at the cell centres, once per flow state.
 
-Overlap (``run.overlap``, serial runs). Steps 5 and 6 use only what steps 1-3 read and
-computed, never the engine, so a worker thread does them while LIGGGHTS runs step 4 in
-the calling thread (ctypes releases the GIL for the duration of the C call; the switch
-interval of the interpreter is lowered so that the calling thread gets the GIL back
-within 50 us when LIGGGHTS returns). The fluid fields of the next interpolation are
-computed there too. The order of every floating-point operation is that of the
-sequential step: the results are bit-identical (``tests/test_coupling.py``). On several
-MPI ranks every core runs a rank, and the reductions of step 5 would meet LIGGGHTS'
-own on the same communicator, so there the step is sequential.
-
-Timing. ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in the calling
-thread in the DEM (``run N``), in the exchange (reading the grains, interpolation,
-fluctuations, drag, and without overlap projection, reduction over the ranks, source
-averaging) and in the fluid step; ``Coupler.concurrent_timings`` the exchange and fluid
-work of the worker thread. Measured with ``time.perf_counter`` (a few calls per
-interval, negligible).
+A coupler holds a worker thread when it overlaps: close it (``close``, or ``with Coupler(...)
+as c``). It does not close the LIGGGHTS instance it was given.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import sys
-import time as wallclock
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from cfd.config import BedCondition
-from cfd.diagnostics import cell_velocity, centre_velocity_gradient
-from cfd.loglaw import LogLawFlow
+from cfd.loglaw import LogLawFlow, log_law_state
 from cfd.solver import FlowModel
 from cfd.state import Sources
 
 from coupling.config.case import Case
 from coupling.config.settings import FlowKind
-from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
+from coupling.coupler.budget import ColumnBudget
+from coupling.coupler.fields import FluidFieldCache
+from coupling.coupler.grains import (GrainCount, GrainSample, NonDragForces, implicit_drag,
+                                     interval_impulse)
+from coupling.coupler.overlap import OverlapWorker
+from coupling.coupler.ranks import Ranks
+from coupling.coupler.sources import (Exchange, SourceAverage, cell_concentration, fluid_sources,
+                                      x_average_sources)
+from coupling.coupler.timing import Timings
+from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed, gravity_vector
+from coupling.engine.liggghts import Liggghts
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
 from coupling.kernels.drag import drag_force
-from coupling.kernels.exchange import interpolate_stack, project_to_cells, stack_fields
+from coupling.kernels.exchange import interpolate_stack, project_to_cells
 from coupling.kernels.handover import hand_over
-from coupling.engine.liggghts import Liggghts
+
+__all__ = ["Coupler", "Exchange", "GrainSample", "implicit_drag"]
 
 log = logging.getLogger(__name__)
 
-
-GIL_SWITCH_INTERVAL = 5e-5  # [s] (see Coupler.__init__, run.overlap)
-
-
-@dataclass
-class Exchange:
-    """Momentum exchanged over the last interval [N s], summed over all ranks.
-
-    ``particles`` is the impulse LIGGGHTS gave the grains through the drag hook,
-    ``fluid`` the impulse the fluid received from the sources (x, y components).
-    """
-
-    particles: np.ndarray
-    fluid: np.ndarray
-
-    @property
-    def relative_error(self) -> float:
-        scale = float(np.max(np.abs(self.particles))) or 1.0
-        return float(np.max(np.abs(self.particles + self.fluid))) / scale
+#: Seed offset of the eddy-dispersion streams from the run's seed.
+DISPERSION_SEED_OFFSET = 1000003
+#: Bounds of the fluid fraction 1 - C given to the voidage-corrected drag [-].
+VOIDAGE_RANGE = (0.3, 1.0)
 
 
 @dataclass
-class GrainSample:
-    """The mobile grains of this rank at the start of the last interval (copies).
+class _Grains:
+    """The mobile grains of this rank at the start of an interval (step 1)."""
 
-    Positions in fluid coordinates (y above the fluid bed level).
-    """
-
+    rows: np.ndarray      # their rows in the engine's arrays
     ids: np.ndarray
-    x: np.ndarray
+    x: np.ndarray         # fluid coordinates [m]
     y: np.ndarray
-    z: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    w: np.ndarray
-    fluid_u: np.ndarray
-    fluid_v: np.ndarray
-    drag: np.ndarray
+    position: np.ndarray  # (n, 3) engine coordinates [m]
+    velocity: np.ndarray  # (n, 3) [m/s]
 
 
-def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, other: np.ndarray,
-                  interval: float) -> np.ndarray:
-    """Drag held over an interval, implicit in the grain velocity.
+@dataclass
+class _Drag:
+    """The drag of an interval (step 3) and what steps 5-6 need of it."""
 
-    With the drag linearised about the current relative velocity, F = (m/tau) u_r, and the
-    grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts,
-    their mean over the last interval: ``Coupler._other_forces``), the implicit drag is
-
-        F = (F_exp - (dt/tau) G) / (1 + dt/tau),   dt/tau = dt |F_exp| / (m |u_r|).
-
-    It equals the explicit drag when dt << tau (dilute grains: tau ~ 0.1 s), keeps steady
-    states exact (at terminal velocity F_exp = -G gives F = -G), and stays bounded where
-    dt/tau is large (the voidage-corrected drag inside a deposit), where an explicit drag
-    held for an interval overshoots and blows up. The fluid receives exactly minus it.
-
-    Parameters
-    ----------
-    explicit : (n, 3) drag at the current relative velocity [N]
-    u_rel : (n, 3) relative velocity [m/s]
-    mass : (n,) DEM mass of the grains, (sigma + C_M rho) V [kg]
-    other : (n, 3) the mean non-drag force on the grains over the last interval [N]
-    interval : coupling interval [s]
-    """
-    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
-    magnitude = np.sqrt(np.einsum("ij,ij->i", explicit, explicit))
-    ratio = np.divide(interval * magnitude, mass * speed, out=np.zeros_like(speed), where=speed > 0.0)
-    return (explicit - ratio[:, None] * other) / (1.0 + ratio[:, None])
+    force: np.ndarray      # (n, 3) drag held over the interval [N]
+    impulse: np.ndarray    # (n, 3) impulse the drag hook gives over the interval [N s]
+    u_mean_rel: np.ndarray  # (n, 3) velocity relative to the mean flow [m/s]
+    u_f: np.ndarray        # (n,) fluctuations seen [m/s]
+    v_f: np.ndarray
+    voidage: np.ndarray | None
 
 
 class Coupler:
@@ -154,51 +119,35 @@ class Coupler:
     case : Case
         Every setting of the run.
     lmp : Liggghts
-        An open LIGGGHTS instance (serial, or on the communicator ``lmp.comm``).
+        An open LIGGGHTS instance (serial, or on the communicator ``lmp.comm``); the caller
+        closes it.
+    restore : dict, optional
+        From ``coupling.driver.checkpoint``: ``restart_file``, ``facts`` and ``forces`` to read
+        the DEM back instead of building it; the flow is then left unsolved, for
+        ``load_state_dict``.
     """
 
     def __init__(self, case: Case, lmp: Liggghts, restore: dict | None = None):
-        """``restore`` (from ``coupling.driver.checkpoint``): ``restart_file``, ``facts`` and
-        ``forces`` to read the DEM back instead of building it; the flow is then left
-        unsolved, for ``load_state_dict``."""
         self.case = case
         self.lmp = lmp
         self.comm = lmp.comm
+        self.ranks = Ranks(self.comm)
         flow = case.flow
         self.dem = GranularBed(lmp, case.particles, case.bed, case.domain, case.dem,
                                FluidFacts(slope=flow.slope, depth=flow.depth, density=flow.density,
                                           gravity=flow.gravity), seed=case.run.seed)
         self.bed_facts: BedFacts = self.dem.build() if restore is None else self.dem.restore(**restore)
-        bottom = self.bed_facts.fluid_bottom
-        self.grid = case.fluid_grid(y_bottom=bottom)
+        self.grid = case.fluid_grid(y_bottom=self.bed_facts.fluid_bottom)
         self.flow_config = case.flow_config()
         self.rough_wall = self.flow_config.bed is BedCondition.ROUGH_WALL
-        if case.coupling.flow is not FlowKind.KEPSILON:
-            self.flow = LogLawFlow(self.grid, self.flow_config, still=case.coupling.flow is FlowKind.STILL)
-        else:
-            self.flow = FlowModel(self.grid, self.flow_config)
-            if self.rough_wall and restore is None:
-                self.flow.solve_steady()
-            elif restore is None:
-                # water at rest inside the deposit, the rough-wall log law above its surface:
-                # starting from a log law over the whole domain would blow the deposit away
-                from cfd.loglaw import log_law_state
-
-                self.flow.set_state(log_law_state(self.grid, self.flow_config))
-        d = case.dispersion
-        dispersion_seed = case.run.seed + 1000003
-        if self.comm is not None and self.comm.Get_size() > 1:
-            dispersion_seed = np.random.SeedSequence(dispersion_seed, spawn_key=(self.comm.Get_rank(),))
-        self.dispersion = EddyDispersion(dispersion_seed, d)
+        self.flow = _make_flow(case, self.grid, self.flow_config, solve=restore is None)
+        self.dispersion = EddyDispersion(_dispersion_seed(case.run.seed, self.ranks), case.dispersion)
         self.volumes = self.grid.volumes(case.domain.width)
         self.grain_volume = case.particles.volume
         self.n_steps = case.steps_per_interval
         self.interval = self.n_steps * case.dem.timestep
         shape = (self.grid.ny, self.grid.nx)
-        self._avg_force = np.zeros(shape + (2,))
-        self._avg_volume = np.zeros(shape)
-        self._avg_work = np.zeros(shape)
-        self._have_average = False
+        self.source_average = SourceAverage(shape, case.coupling.source_window, self.interval)
         self.needs_setup = True
         self.time = 0.0
         self.intervals = 0
@@ -206,150 +155,194 @@ class Coupler:
         self.sample: GrainSample | None = None
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
-        self._fields = None
+        self.field_cache = FluidFieldCache(self.grid, self.flow, self.flow_config.constants.kappa, self.rough_wall)
+        body_force = self.flow_config.gravity * self.flow_config.slope * (self.grid.depth - self.grid.y_bottom)
+        self.budget = ColumnBudget(self.grid, self.flow, body_force, self.rough_wall)
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
-        # wall time of each part in the calling thread, and the time of the exchange and
-        # fluid work that the worker thread did while LIGGGHTS ran (run.overlap)
-        self.timings = {"dem": 0.0, "exchange": 0.0, "fluid": 0.0, "hooks": 0.0}
-        self.concurrent_timings = {"exchange": 0.0, "fluid": 0.0, "hooks": 0.0}
+        self.timings = Timings(("dem", "exchange", "fluid", "hooks"))
+        self.concurrent_timings = Timings(("exchange", "fluid", "hooks"))
         self._interval_hooks: list = []
-        serial = self.comm is None or self.comm.Get_size() == 1
-        self._worker = None
-        if case.run.overlap and serial:
-            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bedload-fluid")
-            # This thread needs the GIL back for a few microseconds when LIGGGHTS returns;
-            # by default CPython makes a waiting thread wait up to 5 ms for it, longer
-            # than the whole fluid step.
-            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
-        self.grains_lost = 0
-        self._expected_mobile: int | None = None
-        self._prev_velocity = np.zeros((0, 3))
-        self._prev_seen = np.zeros(0, dtype=np.int64)
-        from coupling.engine.bed import gravity_vector
-        self._gravity = gravity_vector(case.particles, self.dem.fluid)
+        self.worker = OverlapWorker() if case.run.overlap and self.ranks.serial else None
+        self.grain_count = GrainCount()
+        g_mag, ex, ey = gravity_vector(case.particles, self.dem.fluid)
+        self.non_drag = NonDragForces(np.array([g_mag * ex, g_mag * ey, 0.0]))
+        self.closed = False
 
-    # -- MPI helpers ---------------------------------------------------------------
-    def allreduce(self, array: np.ndarray) -> np.ndarray:
-        if self.comm is None:
-            return array
-        from mpi4py import MPI
-        out = np.empty_like(array)
-        self.comm.Allreduce(np.ascontiguousarray(array), out, op=MPI.SUM)
-        return out
+    # -- resources -------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the worker thread (if any). The LIGGGHTS instance stays open. Idempotent."""
+        if self.worker is not None:
+            self.worker.close()
+        self.closed = True
 
-    @property
-    def rank(self) -> int:
-        return 0 if self.comm is None else self.comm.Get_rank()
+    def __enter__(self) -> "Coupler":
+        return self
 
-    # -- fluid fields at the grains --------------------------------------------------
-    def fluid_fields(self) -> dict[str, np.ndarray]:
-        """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow, and C (read-only arrays).
+    def __exit__(self, *exc) -> None:
+        self.close()
 
-        Computed once per flow state: the coupler computes them right after the fluid
-        step (in the overlap with the DEM, see ``run.overlap``), the next interval's
-        interpolation only reads them.
-        """
-        return dict(self._fluid_fields_cached()[0])
-
-    def _fluid_fields_cached(self) -> tuple[dict, list[str], np.ndarray]:
-        """The fields of the current state, their names and their stack (m, ny * nx)."""
-        s = self.flow.state
-        cached = self._fields
-        if cached is not None and cached[0] is s and cached[1] is self.concentration:
-            return cached[2]
-        fields = self._compute_fluid_fields(s)
-        names, stack = stack_fields(self.grid, fields)
-        stack.setflags(write=False)
-        self._fields = (s, self.concentration, (fields, names, stack))
-        return self._fields[2]
-
-    def _compute_fluid_fields(self, s) -> dict[str, np.ndarray]:
-        U_c, V_c = cell_velocity(s.U, s.V)
-        nu_t = self.flow.eddy_viscosity()
-        u_star = None
-        if self.rough_wall:
-            u_star = self.flow.wall_shear_velocity(U_c[0])
-        dUdy = centre_velocity_gradient(self.grid, U_c, u_star, self.flow_config.constants.kappa)
-        return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy,
-                "C": self.concentration}
-
-    # -- one interval --------------------------------------------------------------
+    # -- one interval (DESIGN 5) -------------------------------------------------------
     def step(self) -> None:
         """Advance both phases by one coupling interval."""
-        clock = wallclock.perf_counter
-        t_start = clock()
-        case, lmp = self.case, self.lmp
-        p = case.particles
-        rho, nu = case.flow.density, case.flow.viscosity
-        types = lmp.atom_array("type")
-        mobile = np.flatnonzero(types == MOBILE_TYPE)
-        self._count_lost(len(mobile))
-        pos = lmp.atom_array("x")[mobile]
-        vel = lmp.atom_array("v")[mobile]
-        ids = lmp.atom_array("id")[mobile]
-        x = pos[:, 0] % case.domain.length_x
-        y = pos[:, 1] - self.dem.y_origin
+        if self.closed:
+            raise RuntimeError("this coupler is closed")
+        with self.timings.timer("exchange"):
+            grains = self._read_grains()                           # 1. read
+            at = self._interpolate(grains)                         # 2. interpolate
+            u_f, v_f = self._fluctuations(grains, at)              # 2. fluctuations
+            drag = self._drag(grains, at, u_f, v_f)                # 3. drag
+            self._write_drag(grains, at, drag)                     # 3. write
+        fluid_side = partial(self._project_average_and_advance_fluid, grains, drag)
+        self._run_dem(fluid_side)                                  # 4. run the DEM; 5-6 beside or after it
+        self._advance_time()
+
+    def _project_average_and_advance_fluid(self, grains: _Grains, drag: _Drag, timings: Timings) -> None:
+        """Steps 5-6 and the interval hooks: everything of an interval that needs only what
+        steps 1-3 read and computed (``timings`` gets the time of each part)."""
+        with timings.timer("exchange"):
+            force, volume, work = self._project(grains, drag)      # 5. project
+            delivered = self.source_average.update(force, volume, work)  # 6. average
+            self._set_fluid_sources(delivered, drag)
+        with timings.timer("fluid"):
+            self.flow.advance(self.interval, self.sources)         # 6. advance the fluid
+        with timings.timer("exchange"):
+            self.budget.accumulate(self.sources, self.case.flow.density, self.time)
+            self.field_cache.get(self.concentration)  # for the next interval's interpolation
+        if self._interval_hooks:
+            with timings.timer("hooks"):
+                for hook in self._interval_hooks:
+                    hook(self)
+
+    # -- steps 1-3 ----------------------------------------------------------------------
+    def _read_grains(self) -> _Grains:
+        """Step 1: the mobile grains of this rank, in engine and fluid coordinates."""
+        lmp = self.lmp
+        rows = np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)
+        self.grain_count.observe(self.ranks.total(len(rows)), self.time)
+        position = lmp.atom_array("x")[rows]
+        velocity = lmp.atom_array("v")[rows]
+        ids = lmp.atom_array("id")[rows]
+        x = position[:, 0] % self.case.domain.length_x
+        y = position[:, 1] - self.dem.y_origin
+        return _Grains(rows, ids, x, y, position, velocity)
+
+    def _interpolate(self, grains: _Grains) -> dict[str, np.ndarray]:
+        """Step 2: the fluid fields at the grains (log law in the wall cell over a rough wall)."""
         roughness = self.flow_config.roughness if self.rough_wall else None
-        _, names, stack = self._fluid_fields_cached()
-        at = interpolate_stack(self.grid, names, stack, x, y, log_law_roughness=roughness)
-        if self.comm is not None and self.comm.Get_size() > 1 and case.dispersion.enabled:
-            previous = self.sample.ids if self.sample is not None else np.zeros(0, dtype=np.int64)
-            top = max(int(ids.max()) if len(ids) else 0, int(previous.max()) if len(previous) else 0)
-            hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
-        if case.dispersion.enabled and len(ids):
-            u_f, v_f = self.dispersion.sample(ids, at["k"], at["eps"], at["nu_t"], at["dUdy"], self.interval)
-        else:
-            u_f = v_f = np.zeros(len(ids))
+        _, names, stack = self.field_cache.get(self.concentration)
+        return interpolate_stack(self.grid, names, stack, grains.x, grains.y, log_law_roughness=roughness)
+
+    def _fluctuations(self, grains: _Grains, at: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Step 2: the turbulent fluctuations (u', v') seen by the grains [m/s]."""
+        dispersion = self.case.dispersion
+        ids = grains.ids
+        if not self.ranks.serial and dispersion.enabled:
+            self._hand_over_eddies(ids)
+        if dispersion.enabled and len(ids):
+            return self.dispersion.sample(ids, at["k"], at["eps"], at["nu_t"], at["dUdy"], self.interval)
+        zero = np.zeros(len(ids))
+        return zero, zero
+
+    def _hand_over_eddies(self, ids: np.ndarray) -> None:
+        """The held eddies of grains that moved to another rank go with them (collective)."""
+        previous = self.sample.ids if self.sample is not None else np.zeros(0, dtype=np.int64)
+        top = max(int(ids.max()) if len(ids) else 0, int(previous.max()) if len(previous) else 0)
+        hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
+
+    def _drag(self, grains: _Grains, at: dict, u_f: np.ndarray, v_f: np.ndarray) -> _Drag:
+        """Step 3: the drag to hold over the interval, and the impulse it gives."""
+        p, flow = self.case.particles, self.case.flow
+        vel = grains.velocity
         u_mean_rel = np.column_stack([at["U"] - vel[:, 0], at["V"] - vel[:, 1], -vel[:, 2]])
         u_rel = u_mean_rel.copy()
         u_rel[:, 0] += u_f
         u_rel[:, 1] += v_f
-        voidage = np.clip(1.0 - at["C"], 0.3, 1.0) if p.drag_law == "di_felice" else None
-        force = drag_force(u_rel, p.diameter, rho, nu, p.drag_law, voidage)
-        drag_view = lmp.fix_array("drag")
-        old = drag_view[mobile].copy()
-        if case.coupling.drag_integration == "implicit" and len(ids):
-            mass = lmp.atom_array("rmass")[mobile]
-            force = implicit_drag(force, u_rel, mass, self._other_forces(ids, vel, mass, old), self.interval)
-        # the particle turbulence source is needed only for the projection (step 5)
-        turbulence = (u_mean_rel[:, :2], u_f, v_f, voidage) \
-            if case.coupling.two_way and case.dispersion.enabled and len(ids) else None
+        voidage = np.clip(1.0 - at["C"], *VOIDAGE_RANGE) if p.drag_law == "di_felice" else None
+        force = drag_force(u_rel, p.diameter, flow.density, flow.viscosity, p.drag_law, voidage)
+        previous = self.lmp.fix_array("drag")[grains.rows].copy()
+        if self.case.coupling.drag_integration == "implicit" and len(grains.ids):
+            mass = self.lmp.atom_array("rmass")[grains.rows]
+            other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval)
+            force = implicit_drag(force, u_rel, mass, other, self.interval)
+        impulse = interval_impulse(force, previous, self.n_steps, self.case.dem.timestep, self.needs_setup)
+        return _Drag(force, impulse, u_mean_rel, u_f, v_f, voidage)
 
-        dt = case.dem.timestep
-        n = self.n_steps
-        if self.needs_setup:
-            impulse = n * dt * force
-        else:
-            impulse = dt * ((n - 0.5) * force + 0.5 * old)
-        drag_view[mobile] = force
-        self.sample = GrainSample(ids.copy(), x, y, pos[:, 2].copy(), vel[:, 0].copy(), vel[:, 1].copy(),
-                                  vel[:, 2].copy(), at["U"] + u_f, at["V"] + v_f, force)
+    def _write_drag(self, grains: _Grains, at: dict, drag: _Drag) -> None:
+        """Step 3: the drag into the engine's drag hook; the sample of the interval."""
+        self.lmp.fix_array("drag")[grains.rows] = drag.force
+        vel = grains.velocity
+        self.sample = GrainSample(grains.ids.copy(), grains.x, grains.y, grains.position[:, 2].copy(),
+                                  vel[:, 0].copy(), vel[:, 1].copy(), vel[:, 2].copy(),
+                                  at["U"] + drag.u_f, at["V"] + drag.v_f, drag.force)
 
-        t_dem = clock()
-        setup = self.needs_setup
-        self.needs_setup = False
-        if self._worker is not None:
-            # steps 5-6 use only what was read before the run: the worker thread does them
-            # while LIGGGHTS runs the interval here (ctypes releases the GIL during the call)
-            post = []
-            self._timed_dem_run(n, setup, before_call=lambda: post.append(self._worker.submit(
-                self._after_sample, x, y, ids, impulse, turbulence, self.concurrent_timings)))
-            post[0].result()
+    # -- step 4 ---------------------------------------------------------------------------
+    def _run_dem(self, fluid_side) -> None:
+        """Step 4, with ``fluid_side(timings)`` (steps 5-6) after it, or beside it in the
+        worker thread with ``run.overlap``."""
+        setup, self.needs_setup = self.needs_setup, False
+        run = partial(self._timed_dem_run, setup)
+        if self.worker is None:
+            run()
+            fluid_side(self.timings)
         else:
-            self._timed_dem_run(n, setup)
-            self._after_sample(x, y, ids, impulse, turbulence, self.timings)
+            self.worker.run_beside(run, partial(fluid_side, self.concurrent_timings))
+
+    def _timed_dem_run(self, setup: bool, before_call=None) -> None:
+        with self.timings.timer("dem"):
+            self.dem.run(self.n_steps, setup=setup, before_call=before_call)
+
+    def _advance_time(self) -> None:
+        """One interval more; the time of both phases must agree."""
         self.intervals += 1
         self.time = self.intervals * self.interval
-        dem_time = self.lmp.timestep * dt - self._dem_time0
+        dem_time = self.lmp.timestep * self.case.dem.timestep - self._dem_time0
         if not math.isclose(dem_time, self.time, rel_tol=1e-9, abs_tol=1e-12):
             raise RuntimeError(f"phase times disagree: DEM {dem_time} s, coupler {self.time} s")
-        self.timings["exchange"] += t_dem - t_start
 
-    def _timed_dem_run(self, steps: int, setup: bool, before_call=None) -> None:
-        t0 = wallclock.perf_counter()
-        self.dem.run(steps, setup=setup, before_call=before_call)
-        self.timings["dem"] += wallclock.perf_counter() - t0
+    def dem_ran_alone(self, steps: int) -> None:
+        """The DEM was advanced ``steps`` steps without the coupler (benchmarks): the fluid
+        stood still meanwhile, so the DEM's time origin moves by as much."""
+        self._dem_time0 += steps * self.case.dem.timestep
 
+    # -- steps 5-6 ------------------------------------------------------------------------
+    def _project(self, grains: _Grains, drag: _Drag) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 5: cell totals over all ranks of the drag (as the interval's mean force [N]),
+        the grain volume [m3] and the rate of work of the fluctuating drag [W]."""
+        n = len(grains.ids)
+        per_grain = np.column_stack([drag.impulse[:, 0] / self.interval, drag.impulse[:, 1] / self.interval,
+                                     np.full(n, self.grain_volume), self._turbulence_work(drag, n)])
+        cells = self.ranks.sum(project_to_cells(self.grid, grains.x, grains.y, per_grain,
+                                                self.case.particles.diameter))
+        force, volume, work = cells[..., :2], cells[..., 2], cells[..., 3]
+        if self.case.coupling.x_average_sources and self.grid.nx > 1:
+            force, volume, work = x_average_sources(force, volume, work)
+        return force, volume, work
+
+    def _turbulence_work(self, drag: _Drag, n: int) -> np.ndarray:
+        """Rate of work of the fluctuating drag per grain [W] (DESIGN 3; zero when it is not
+        fed back to the fluid)."""
+        if not (self.case.coupling.two_way and self.case.dispersion.enabled and n):
+            return np.zeros(n)
+        p, flow = self.case.particles, self.case.flow
+        return particle_turbulence_source(drag.u_mean_rel[:, :2], np.column_stack([drag.u_f, drag.v_f]),
+                                          p.diameter, flow.density, flow.viscosity, p.drag_law, drag.voidage)
+
+    def _set_fluid_sources(self, delivered: np.ndarray, drag: _Drag) -> None:
+        """Step 6: the fluid's sources from the averaged cell totals, and the momentum exchanged."""
+        average = self.source_average
+        particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
+        self.concentration = cell_concentration(average.volume, self.volumes)
+        if not self.case.coupling.two_way:
+            self.sources = Sources.zeros(self.grid)
+            self.exchange = Exchange(particle_impulse, -particle_impulse)  # the fluid is held fixed
+            return
+        self.sources = fluid_sources(delivered, average.work, self.concentration, self.volumes,
+                                     self.case.flow.density)
+        fluid_impulse = np.array([np.sum(self.sources.F_x * self.volumes),
+                                  np.sum(self.sources.F_y * self.volumes)]) * self.interval
+        self.exchange = Exchange(particle_impulse, fluid_impulse)
+
+    # -- hooks and fields ------------------------------------------------------------------
     def add_interval_hook(self, hook) -> None:
         """Call ``hook(coupler)`` once per interval, after the fluid step and before ``step``
         returns, with ``coupler.sample`` the grains at the start of the interval.
@@ -359,196 +352,78 @@ class Coupler:
         """
         self._interval_hooks.append(hook)
 
-    def _after_sample(self, x, y, ids, impulse, turbulence, timings: dict) -> None:
-        """Everything of an interval that needs only the sample: steps 5-6 and the hooks."""
-        t0 = wallclock.perf_counter()
-        if turbulence is None:
-            work = np.zeros(len(ids))
-        else:
-            u_mean_rel, u_f, v_f, voidage = turbulence
-            p, flow = self.case.particles, self.case.flow
-            work = particle_turbulence_source(u_mean_rel, np.column_stack([u_f, v_f]), p.diameter, flow.density,
-                                              flow.viscosity, p.drag_law, voidage)
-        timings["exchange"] += wallclock.perf_counter() - t0
-        self._exchange_and_fluid(x, y, ids, impulse, work, timings)
-        if self._interval_hooks:
-            t0 = wallclock.perf_counter()
-            for hook in self._interval_hooks:
-                hook(self)
-            timings["hooks"] += wallclock.perf_counter() - t0
+    def fluid_fields(self) -> dict[str, np.ndarray]:
+        """Cell-centred U, V, k, eps, nu_t, dU/dy of the current flow, and C.
 
-    def _exchange_and_fluid(self, x, y, ids, impulse, work, timings: dict) -> None:
-        """DESIGN 5 steps 5-6: project the interval's sources and advance the fluid
-        (``timings`` gets the time of each part)."""
-        clock = wallclock.perf_counter
-        t_exchange = clock()
-        case = self.case
-        p = case.particles
-        rho = case.flow.density
-        # grains to cells: impulse over the interval (as a mean force), volumes, work
-        per_grain = np.column_stack([impulse[:, 0] / self.interval, impulse[:, 1] / self.interval,
-                                     np.full(len(ids), self.grain_volume), work])
-        cells = self.allreduce(project_to_cells(self.grid, x, y, per_grain, p.diameter))
-        force_cells, volume_cells, work_cells = cells[..., :2], cells[..., 2], cells[..., 3]
-        if case.coupling.x_average_sources and self.grid.nx > 1:
-            force_cells = np.broadcast_to(force_cells.mean(axis=1, keepdims=True), force_cells.shape).copy()
-            volume_cells = np.broadcast_to(volume_cells.mean(axis=1, keepdims=True), volume_cells.shape).copy()
-            work_cells = np.broadcast_to(work_cells.mean(axis=1, keepdims=True), work_cells.shape).copy()
-        delivered = self._average_sources(force_cells, volume_cells, work_cells)
+        Computed once per flow state (``fields.FluidFieldCache``); do not write into them.
+        """
+        return dict(self.field_cache.get(self.concentration)[0])
 
-        particle_impulse = self.allreduce(impulse[:, :2].sum(axis=0))
-        C = np.clip(self._avg_volume / self.volumes, 0.0, 0.95)
-        self.concentration = C
-        if case.coupling.two_way:
-            F_fluid = -delivered / self.volumes[..., None]
-            S_k = self._avg_work / (rho * (1.0 - C) * self.volumes)
-            self.sources = Sources(F_x=F_fluid[..., 0], F_y=F_fluid[..., 1], S_k=S_k, C=C)
-        else:
-            self.sources = Sources.zeros(self.grid)
-        fluid_impulse = np.array([np.sum(self.sources.F_x * self.volumes),
-                                  np.sum(self.sources.F_y * self.volumes)]) * self.interval
-        if not case.coupling.two_way:
-            fluid_impulse = -particle_impulse  # the fluid is held fixed: nothing is exchanged
-        self.exchange = Exchange(particle_impulse, fluid_impulse)
-        t_fluid = clock()
-        self.flow.advance(self.interval, self.sources)
-        t_end = clock()
-        self._accumulate_budget(rho)
-        self._fluid_fields_cached()  # for the next interval's interpolation
-        t = timings
-        t["fluid"] += t_end - t_fluid
-        t["exchange"] += (t_fluid - t_exchange) + (clock() - t_end)
+    # -- MPI --------------------------------------------------------------------------------
+    def allreduce(self, array: np.ndarray) -> np.ndarray:
+        """Element-wise sum over the ranks (``ranks.Ranks.sum``)."""
+        return self.ranks.sum(array)
 
-    # -- momentum budget of the fluid column ---------------------------------------------
+    @property
+    def rank(self) -> int:
+        return self.ranks.rank
+
+    # -- momentum budget of the fluid column -------------------------------------------------
     def reset_budget(self) -> None:
         """Start a new averaging window of the x-momentum budget of the fluid column."""
-        self._budget = {"n": 0, "wall": 0.0, "particles": 0.0, "start": self._column_momentum(),
-                        "t0": self.time}
+        self.budget.reset(self.time)
 
-    def _column_momentum(self) -> float:
-        """x- and depth-integrated U per unit bed area, averaged along x [m2/s]."""
-        return float(np.sum(self.flow.state.U.mean(axis=1) * self.grid.dy))
+    def momentum_budget(self) -> dict | None:
+        """Time-mean terms of the depth-integrated x-momentum equation since ``reset_budget``
+        [m2/s2] (``budget.ColumnBudget.terms``; None before any window)."""
+        return self.budget.terms(self.time)
 
-    def _accumulate_budget(self, rho: float) -> None:
-        if not hasattr(self, "_budget"):
-            self.reset_budget()
-        b = self._budget
-        U1 = cell_velocity(self.flow.state.U, self.flow.state.V)[0][0]
-        if self.rough_wall:
-            u_star = self.flow.wall_shear_velocity(U1)
-            b["wall"] += float(np.mean(u_star * np.abs(u_star)))
-        b["particles"] += float(np.sum((self.sources.F_x / (rho * (1.0 - self.sources.C))).mean(axis=1)
-                                       * self.grid.dy))
-        b["n"] += 1
-
-    def momentum_budget(self) -> dict:
-        """Time-mean terms of the depth-integrated x-momentum equation since ``reset_budget`` [m2/s2].
-
-        d/dt int U dy = g sin(theta) H - tau_w/rho + int F_x/(rho (1 - C)) dy, with H the height
-        of the fluid column; returns each term and the residual, relative to the body force.
-        """
-        b = self._budget
-        n = max(b["n"], 1)
-        body = self.flow_config.gravity * self.flow_config.slope * (self.grid.depth - self.grid.y_bottom)
-        wall = b["wall"] / n
-        particles = b["particles"] / n
-        elapsed = self.time - b["t0"]
-        tendency = (self._column_momentum() - b["start"]) / elapsed if elapsed > 0 else 0.0
-        return {"body": body, "wall": wall, "particles": particles, "tendency": tendency,
-                "steady_residual": (body - wall + particles) / body,
-                "residual": (body - wall + particles - tendency) / body, "intervals": b["n"]}
-
-    def _average_sources(self, force, volume, work) -> np.ndarray:
-        """Running averages of the sources; returns the force to deliver (cell totals, x and y)."""
-        window = self.case.coupling.source_window
-        a = 1.0 if (window <= 0.0 or not self._have_average) else min(1.0, self.interval / window)
-        self._avg_force += a * (force - self._avg_force)
-        self._avg_volume += a * (volume - self._avg_volume)
-        self._avg_work += a * (work - self._avg_work)
-        self._have_average = True
-        delivered = self._avg_force.copy()
-        missing = force.sum(axis=(0, 1)) - delivered.sum(axis=(0, 1))
-        total_volume = self._avg_volume.sum()
-        if total_volume > 0.0:
-            delivered += missing[None, None, :] * (self._avg_volume / total_volume)[..., None]
-        else:
-            delivered = force.copy()
-        return delivered
-
-    def _other_forces(self, ids: np.ndarray, vel: np.ndarray, mass: np.ndarray, drag: np.ndarray) -> np.ndarray:
-        """Mean non-drag force on each grain over the last interval [N] (gravity and contacts).
-
-        From the grain's momentum balance over that interval, m (v_now - v_before)/dt - F_drag;
-        contact forces spike over single DEM steps, so the force of the last step alone would
-        not do. Grains seen for the first time here (new, or arrived from another rank) get
-        their submerged weight.
-        """
-        top = int(ids.max())
-        if self._prev_velocity.shape[0] <= top:
-            grow = max(top + 1, 2 * self._prev_velocity.shape[0], 64) - self._prev_velocity.shape[0]
-            self._prev_velocity = np.vstack([self._prev_velocity, np.zeros((grow, 3))])
-            self._prev_seen = np.concatenate([self._prev_seen, np.full(grow, -1, dtype=np.int64)])
-        unseen = self._prev_seen[ids] != self.intervals - 1
-        other = (vel - self._prev_velocity[ids]) * (mass * (1.0 / self.interval))[:, None]
-        other -= drag
-        if unseen.any():
-            g_mag, ex, ey = self._gravity
-            other[unseen] = mass[unseen, None] * np.array([g_mag * ex, g_mag * ey, 0.0])[None, :]
-        self._prev_velocity[ids] = vel
-        self._prev_seen[ids] = self.intervals
-        return other
-
-    # -- grain supply ----------------------------------------------------------------
-    def _count_lost(self, n_local: int) -> None:
-        """Grains that left the domain (LIGGGHTS drops atoms that cross a non-periodic
-        boundary, ``thermo_modify lost ignore``): count them against the expected number."""
-        total = int(self.allreduce(np.array([n_local]))[0]) if self.comm is not None else n_local
-        if self._expected_mobile is not None and total < self._expected_mobile:
-            lost = self._expected_mobile - total
-            self.grains_lost += lost
-            log.warning("%d grain(s) left the domain at t = %.4f s (%d lost so far)", lost, self.time,
-                        self.grains_lost)
-        self._expected_mobile = total
+    # -- grain supply -------------------------------------------------------------------------
+    @property
+    def grains_lost(self) -> int:
+        """Grains that left the domain so far (``grains.GrainCount``)."""
+        return self.grain_count.lost
 
     def add_grains(self, n: int, y_range: tuple[float, float] | None = None) -> int:
         """Create ``n`` mobile grains (``y_range`` in DEM coordinates; default just above the bed)."""
         made = self.dem.add_grains(n, y_range=y_range)
         if made:
             self.needs_setup = True
-            if self._expected_mobile is not None:
-                self._expected_mobile += made
+            self.grain_count.changed(made)
         return made
 
     def remove_grains(self, n: int, slowest: bool = False) -> int:
+        """Remove ``n`` mobile grains (the slowest ones, or at random)."""
         gone = self.dem.remove_grains(n, slowest=slowest)
         if gone:
             self.needs_setup = True
-            if self._expected_mobile is not None:
-                self._expected_mobile -= gone
+            self.grain_count.changed(-gone)
         return gone
 
     # -- state for checkpoints ---------------------------------------------------------
     def state_dict(self) -> dict:
         """Everything of this rank that the next interval depends on (copies; the DEM
         itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``)."""
-        budget = getattr(self, "_budget", None)
+        budget = self.budget.window
+        average = self.source_average
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
-                "avg_force": self._avg_force.copy(), "avg_volume": self._avg_volume.copy(),
-                "avg_work": self._avg_work.copy(), "have_average": self._have_average,
+                "avg_force": average.force.copy(), "avg_volume": average.volume.copy(),
+                "avg_work": average.work.copy(), "have_average": average.started,
                 "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state,
                 "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
                 "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
                 "budget": dict(budget) if budget is not None else None,
-                "grains_lost": self.grains_lost, "expected_mobile": self._expected_mobile,
-                "prev_velocity": self._prev_velocity.copy(), "prev_seen": self._prev_seen.copy()}
+                "grains_lost": self.grain_count.lost, "expected_mobile": self.grain_count.expected,
+                "prev_velocity": self.non_drag.velocity.copy(), "prev_seen": self.non_drag.seen.copy()}
 
     def load_state_dict(self, state: dict) -> None:
         self.flow.load_state_dict(state["flow"])
         self.dispersion.load_state_dict(state["dispersion"])
-        self._avg_force = np.array(state["avg_force"])
-        self._avg_volume = np.array(state["avg_volume"])
-        self._avg_work = np.array(state["avg_work"])
-        self._have_average = bool(state["have_average"])
+        average = self.source_average
+        average.force = np.array(state["avg_force"])
+        average.volume = np.array(state["avg_volume"])
+        average.work = np.array(state["avg_work"])
+        average.started = bool(state["have_average"])
         self.time = float(state["time"])
         self.intervals = int(state["intervals"])
         self.dem.rng.bit_generator.state = state["dem_rng"]
@@ -559,9 +434,35 @@ class Coupler:
             self.exchange = state["exchange"]
             self._dem_time0 = float(state["dem_time0"])
             if state["budget"] is not None:
-                self._budget = dict(state["budget"])
-        self.grains_lost = int(state.get("grains_lost", 0))
+                self.budget.window = dict(state["budget"])
+        self.grain_count.lost = int(state.get("grains_lost", 0))
         if "prev_velocity" in state:
-            self._prev_velocity = np.array(state["prev_velocity"])
-            self._prev_seen = np.array(state["prev_seen"])
-        self._expected_mobile = state.get("expected_mobile")
+            self.non_drag.velocity = np.array(state["prev_velocity"])
+            self.non_drag.seen = np.array(state["prev_seen"])
+        self.grain_count.expected = state.get("expected_mobile")
+
+
+def _make_flow(case: Case, grid, flow_config, solve: bool):
+    """The fluid model of the case; ``solve``: set its initial state (else left for
+    ``Coupler.load_state_dict``)."""
+    kind = case.coupling.flow
+    if kind is not FlowKind.KEPSILON:
+        return LogLawFlow(grid, flow_config, still=kind is FlowKind.STILL)
+    flow = FlowModel(grid, flow_config)
+    if not solve:
+        return flow
+    if flow_config.bed is BedCondition.ROUGH_WALL:
+        flow.solve_steady()
+    else:
+        # water at rest inside the deposit, the rough-wall log law above its surface:
+        # starting from a log law over the whole domain would blow the deposit away
+        flow.set_state(log_law_state(grid, flow_config))
+    return flow
+
+
+def _dispersion_seed(seed: int, ranks: Ranks):
+    """Seed of this rank's fluctuation stream: grains on different ranks get different draws."""
+    base = seed + DISPERSION_SEED_OFFSET
+    if ranks.serial:
+        return base
+    return np.random.SeedSequence(base, spawn_key=(ranks.rank,))

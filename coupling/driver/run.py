@@ -466,6 +466,8 @@ class Run:
                 finally:
                     self.file.close()
             write_json_atomic(self.out / "summary.json", summary)
+        if hasattr(self, "coupler"):
+            self.coupler.close()
         if hasattr(self, "lmp"):
             self.lmp.close()
         self._finished = summary
@@ -505,7 +507,7 @@ class Run:
             "steady_state": steadiness(q_series, U_means),
             "momentum_exchange_error": float(c.exchange.relative_error),
             "grains_lost": int(c.grains_lost),
-            "momentum_budget": c.momentum_budget() if self.measuring and hasattr(c, "_budget") else None,
+            "momentum_budget": c.momentum_budget() if self.measuring else None,
             "wall_time": round(wall, 3),
             "stop_reason": reason,
             "seed": case.run.seed,

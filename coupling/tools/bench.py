@@ -129,8 +129,8 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
     workdir = Path(tempfile.mkdtemp(prefix="bedload-bench-")) if own_dir else Path(workdir)
     try:
         t_build = clock()
-        with Liggghts(workdir / f"liggghts.{rank}.log", comm=comm, journal=workdir / f"journal.{rank}.in") as lmp:
-            c = Coupler(case, lmp)
+        with Liggghts(workdir / f"liggghts.{rank}.log", comm=comm, journal=workdir / f"journal.{rank}.in") as lmp, \
+                Coupler(case, lmp) as c:
             d = case.particles.diameter
             if case.bed.kind is BedKind.FIXED:
                 U_c = c.fluid_fields()["U"]
@@ -163,10 +163,8 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             per_block = max(1, int(round(sim_time / c.interval / blocks)))
             profile_every = max(1, int(round(case.output.profile_every / c.interval)))
             snapshot_every = max(1, int(round(case.output.snapshot_every / c.interval)))
-            for key in c.timings:
-                c.timings[key] = 0.0
-            for key in c.concurrent_timings:
-                c.concurrent_timings[key] = 0.0
+            c.timings.reset()
+            c.concurrent_timings.reset()
             recording[0] = True
             output_wall = 0.0
             dem_blocks: list[float] = []
@@ -178,8 +176,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                 for _ in range(per_block):
                     c.dem.run(steps)
                 _barrier(comm)
-                # the fluid stood still meanwhile: move the coupler's time origin of the DEM
-                c._dem_time0 += per_block * steps * case.dem.timestep
+                c.dem_ran_alone(per_block * steps)  # the fluid stood still meanwhile
                 return clock() - t0
 
             def coupled_block() -> tuple[float, float]:

@@ -321,8 +321,8 @@ def cmd_check(args) -> int:
     for w in warnings:
         print(f"bedload: warning: {w}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp:
-        with Liggghts(Path(tmp) / "liggghts.log", journal=Path(tmp) / "journal.in") as lmp:
-            coupler = Coupler(case, lmp)
+        with Liggghts(Path(tmp) / "liggghts.log", journal=Path(tmp) / "journal.in") as lmp, \
+                Coupler(case, lmp) as coupler:
             if case.bed.kind is BedKind.FIXED:
                 coupler.add_grains(max(1, min(case.supply.initial_grains or 20, 200)))
             for _ in range(args.intervals):

@@ -112,8 +112,7 @@ def check_settling_velocity(workdir: Path) -> dict:
     from coupling.kernels.drag import terminal_velocity
 
     case = settling_case()
-    with Liggghts(workdir / "settling.log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(workdir / "settling.log") as lmp, Coupler(case, lmp) as c:
         top = c.dem.y_origin + case.flow.depth
         c.add_grains(1)  # placed near the bed by default; move it to the top
         row = np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0]
@@ -138,8 +137,7 @@ def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
 
     case = Case(name="exchange").replace(domain={"length_x": 0.05, "width": 0.03}, supply={"q_s": 0.0})
     worst = 0.0
-    with Liggghts(workdir / "exchange.log") as lmp:
-        c = Coupler(case, lmp)
+    with Liggghts(workdir / "exchange.log") as lmp, Coupler(case, lmp) as c:
         d = case.particles.diameter
         lo = c.bed_facts.crest_level + 2 * d
         c.add_grains(30, y_range=(lo, c.dem.y_origin + case.flow.depth - 2 * d))

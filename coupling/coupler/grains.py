@@ -1,0 +1,178 @@
+"""The grain side of one coupling interval: what the coupler reads of the grains and the drag it gives them.
+
+- ``GrainSample``: the mobile grains of a rank at the start of the last interval.
+- ``implicit_drag``: the drag held over an interval, implicit in the grain velocity.
+- ``interval_impulse``: the impulse the drag gives a grain over an interval of velocity
+  Verlet steps.
+- ``NonDragForces``: the mean non-drag force on each grain over the last interval (gravity
+  and contacts), from its momentum balance; ``implicit_drag`` needs it.
+- ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
+
+Pure numpy: nothing here calls the engine.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class GrainSample:
+    """The mobile grains of this rank at the start of the last interval (copies).
+
+    Positions in fluid coordinates (y above the fluid bed level) [m], velocities [m/s]
+    (``fluid_u``, ``fluid_v``: the fluid velocity each grain saw, fluctuation included),
+    ``drag`` the drag written for the interval [N].
+    """
+
+    ids: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    fluid_u: np.ndarray
+    fluid_v: np.ndarray
+    drag: np.ndarray
+
+
+def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, other: np.ndarray,
+                  interval: float) -> np.ndarray:
+    """Drag held over an interval, implicit in the grain velocity.
+
+    With the drag linearised about the current relative velocity, F = (m/tau) u_r, and the
+    grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts,
+    their mean over the last interval: ``NonDragForces``), the implicit drag is
+
+        F = (F_exp - (dt/tau) G) / (1 + dt/tau),   dt/tau = dt |F_exp| / (m |u_r|).
+
+    It equals the explicit drag when dt << tau (dilute grains: tau ~ 0.1 s), keeps steady
+    states exact (at terminal velocity F_exp = -G gives F = -G), and stays bounded where
+    dt/tau is large (the voidage-corrected drag inside a deposit), where an explicit drag
+    held for an interval overshoots and blows up. The fluid receives exactly minus it.
+
+    Parameters
+    ----------
+    explicit : (n, 3) drag at the current relative velocity [N]
+    u_rel : (n, 3) relative velocity [m/s]
+    mass : (n,) DEM mass of the grains, (sigma + C_M rho) V [kg]
+    other : (n, 3) the mean non-drag force on the grains over the last interval [N]
+    interval : coupling interval [s]
+
+    Returns
+    -------
+    (n, 3) drag to hold over the interval [N] (a grain at rest relative to the fluid, with
+    no drag, keeps F_exp).
+    """
+    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
+    magnitude = np.sqrt(np.einsum("ij,ij->i", explicit, explicit))
+    ratio = np.divide(interval * magnitude, mass * speed, out=np.zeros_like(speed), where=speed > 0.0)
+    return (explicit - ratio[:, None] * other) / (1.0 + ratio[:, None])
+
+
+def interval_impulse(force: np.ndarray, previous: np.ndarray, steps: int, timestep: float,
+                     setup: bool) -> np.ndarray:
+    """Impulse the drag hook gives each grain over one interval of ``steps`` DEM steps [N s].
+
+    Velocity Verlet's first half-kick of a run uses the force of the previous step: without
+    a setup run, the drag written now (``force``) acts for (steps - 1/2) steps and the
+    previous one (``previous``) for the first half step. A setup run recomputes the forces
+    first, and ``force`` acts for the whole interval.
+
+    Parameters
+    ----------
+    force, previous : (n, 3) drag written for this interval and for the last one [N]
+    steps : DEM steps per interval
+    timestep : DEM time step [s]
+    setup : whether the interval's run starts with a setup
+    """
+    if setup:
+        return steps * timestep * force
+    return timestep * ((steps - 0.5) * force + 0.5 * previous)
+
+
+class NonDragForces:
+    """Mean non-drag force on each grain over the last interval [N] (gravity and contacts).
+
+    From the grain's momentum balance over that interval, m (v_now - v_before)/dt - F_drag;
+    contact forces spike over single DEM steps, so the force of the last step alone would
+    not do. Grains seen for the first time (new, or arrived from another rank) get their
+    weight in the DEM, m g_DEM (gravity of the DEM, ``coupling.engine.bed.gravity_vector``).
+
+    The velocity of each grain is kept per LIGGGHTS atom id, in arrays that grow with the
+    largest id seen (``velocity``, ``seen``: the interval in which it was recorded).
+
+    Parameters
+    ----------
+    gravity : (3,) gravity acceleration of the DEM [m/s2] (x, y, z)
+    """
+
+    def __init__(self, gravity: np.ndarray):
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.velocity = np.zeros((0, 3))
+        self.seen = np.zeros(0, dtype=np.int64)
+
+    def estimate(self, ids: np.ndarray, velocity: np.ndarray, mass: np.ndarray, drag: np.ndarray,
+                 interval_index: int, interval: float) -> np.ndarray:
+        """The mean non-drag force of the grains ``ids`` over the interval before ``interval_index``.
+
+        Parameters
+        ----------
+        ids : (n,) atom ids (positive)
+        velocity : (n, 3) grain velocity now [m/s]
+        mass : (n,) DEM mass [kg]
+        drag : (n, 3) drag held over the last interval [N]
+        interval_index : the number of the interval about to start; a grain counts as seen
+            when it was recorded in interval ``interval_index - 1``
+        interval : coupling interval [s]
+
+        Returns
+        -------
+        (n, 3) force [N]; records ``velocity`` as the grains' velocity of this interval.
+        """
+        top = int(ids.max())
+        if self.velocity.shape[0] <= top:
+            grow = max(top + 1, 2 * self.velocity.shape[0], 64) - self.velocity.shape[0]
+            self.velocity = np.vstack([self.velocity, np.zeros((grow, 3))])
+            self.seen = np.concatenate([self.seen, np.full(grow, -1, dtype=np.int64)])
+        unseen = self.seen[ids] != interval_index - 1
+        other = (velocity - self.velocity[ids]) * (mass * (1.0 / interval))[:, None]
+        other -= drag
+        if unseen.any():
+            other[unseen] = mass[unseen, None] * self.gravity[None, :]
+        self.velocity[ids] = velocity
+        self.seen[ids] = interval_index
+        return other
+
+
+class GrainCount:
+    """The number of mobile grains expected from one interval to the next, and those lost.
+
+    LIGGGHTS drops atoms that cross a non-periodic boundary (``thermo_modify lost ignore``):
+    every grain missing from the expected total is counted as lost.
+    """
+
+    def __init__(self):
+        self.expected: int | None = None
+        self.lost = 0
+
+    def observe(self, total: int, time: float) -> int:
+        """The mobile grains now on all ranks; returns how many left since the last call."""
+        lost = 0
+        if self.expected is not None and total < self.expected:
+            lost = self.expected - total
+            self.lost += lost
+            log.warning("%d grain(s) left the domain at t = %.4f s (%d lost so far)", lost, time, self.lost)
+        self.expected = total
+        return lost
+
+    def changed(self, n: int) -> None:
+        """``n`` grains were created (n > 0) or removed (n < 0) on purpose."""
+        if self.expected is not None:
+            self.expected += n
