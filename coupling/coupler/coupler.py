@@ -70,7 +70,7 @@ from coupling.coupler.ranks import Ranks
 from coupling.coupler.sources import (Exchange, SourceAverage, cell_concentration, fluid_sources,
                                       x_average_sources)
 from coupling.coupler.timing import Timings
-from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed, gravity_vector
+from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from coupling.engine.liggghts import Liggghts
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
 from coupling.kernels.drag import drag_force
@@ -164,8 +164,7 @@ class Coupler:
         self._interval_hooks: list = []
         self.worker = OverlapWorker() if case.run.overlap and self.ranks.serial else None
         self.grain_count = GrainCount()
-        g_mag, ex, ey = gravity_vector(case.particles, self.dem.fluid)
-        self.non_drag = NonDragForces(np.array([g_mag * ex, g_mag * ey, 0.0]))
+        self.non_drag = NonDragForces.in_dem(case.particles, self.dem.fluid)
         self.closed = False
 
     # -- resources -------------------------------------------------------------------

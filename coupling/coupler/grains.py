@@ -8,7 +8,8 @@
   and contacts), from its momentum balance; ``implicit_drag`` needs it.
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
-Pure numpy: nothing here calls the engine.
+Pure numpy: nothing here calls the engine (``NonDragForces.in_dem`` reads the DEM's gravity
+from the configuration).
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+
+from coupling.config.settings import ParticleConfig
+from coupling.engine.bed import FluidFacts, gravity_vector
 
 log = logging.getLogger(__name__)
 
@@ -117,6 +121,13 @@ class NonDragForces:
         self.gravity = np.asarray(gravity, dtype=float)
         self.velocity = np.zeros((0, 3))
         self.seen = np.zeros(0, dtype=np.int64)
+
+    @classmethod
+    def in_dem(cls, particles: ParticleConfig, fluid: FluidFacts) -> "NonDragForces":
+        """With the gravity the DEM applies to the grains (DESIGN 4.1: the submerged weight on
+        the added-mass inertia, ``coupling.engine.bed.gravity_vector``)."""
+        g_mag, ex, ey = gravity_vector(particles, fluid)
+        return cls(np.array([g_mag * ex, g_mag * ey, 0.0]))
 
     def estimate(self, ids: np.ndarray, velocity: np.ndarray, mass: np.ndarray, drag: np.ndarray,
                  interval_index: int, interval: float) -> np.ndarray:

@@ -1,0 +1,308 @@
+"""Unit tests of the coupler's parts, without the engine (issue 13, point 5).
+
+Every expected value is computed here, from the formula written out, a closed form or a
+small model of the integrator, not by the function under test. Tolerances: round-off of a
+few floating-point operations (1e-12 relative or tighter) unless stated otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from coupling.config.settings import ParticleConfig
+from coupling.coupler.grains import GrainCount, NonDragForces, implicit_drag, interval_impulse
+from coupling.coupler.overlap import OverlapWorker, switch_interval
+from coupling.coupler.sources import SourceAverage, x_average_sources
+from coupling.coupler.timing import Timings
+from coupling.engine.bed import FluidFacts
+
+ROUND_OFF = 1e-12
+
+
+# -- implicit drag -------------------------------------------------------------------------------
+def _implicit_by_hand(F, u, m, G, dt):
+    """F = (F_exp - (dt/tau) G) / (1 + dt/tau), dt/tau = dt |F_exp| / (m |u_r|), component by component."""
+    F_norm = math.sqrt(sum(c * c for c in F))
+    u_norm = math.sqrt(sum(c * c for c in u))
+    r = dt * F_norm / (m * u_norm) if u_norm > 0.0 else 0.0
+    return [(F[i] - r * G[i]) / (1.0 + r) for i in range(3)]
+
+
+def test_implicit_drag_equals_the_formula_for_hand_picked_grains():
+    grains = [  # F_exp [N], u_r [m/s], m [kg], G [N]
+        ((2.0e-3, -1.0e-3, 5.0e-4), (0.30, -0.10, 0.05), 1.7e-4, (4.0e-4, -1.2e-3, 0.0)),
+        ((-3.0e-4, 6.0e-4, 0.0), (-0.02, 0.04, 0.0), 2.0e-4, (1.0e-4, -1.5e-3, 2.0e-5)),
+        ((5.0e-2, 0.0, 0.0), (1.5, 0.0, 0.0), 1.0e-5, (0.0, -1.0e-4, 0.0)),  # dt/tau ~ 3: a dense case
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.7e-4, (3.0e-4, -1.2e-3, 0.0)),  # at rest in the fluid
+    ]
+    dt = 1.0e-3
+    F, u, m, G = (np.array([g[i] for g in grains], dtype=float) for i in range(4))
+    got = implicit_drag(F, u, m, G, dt)
+    expected = np.array([_implicit_by_hand(*g, dt) for g in grains])
+    assert got.shape == (4, 3)
+    np.testing.assert_allclose(got, expected, rtol=ROUND_OFF, atol=1e-18)
+    # the third grain: dt/tau = 1e-3 * 0.05 / (1e-5 * 1.5) = 10/3, so F_x = (0.05 - 0)/(1 + 10/3)
+    assert got[2, 0] == pytest.approx(0.05 / (1.0 + 10.0 / 3.0), rel=ROUND_OFF)
+
+
+@pytest.mark.parametrize("dt", [1e-5, 1e-3, 1e-1, 10.0])
+def test_implicit_drag_keeps_a_grain_at_terminal_velocity(dt):
+    """F_exp = -G (the drag balances the other forces): the implicit drag is -G for any dt."""
+    G = np.array([[0.0, -2.3e-3, 0.0], [1.0e-4, -1.2e-3, 3.0e-5]])
+    u = np.array([[0.0, 0.51, 0.0], [-0.05, 0.3, -0.01]])
+    m = np.array([1.0e-4, 2.5e-4])
+    got = implicit_drag(-G, u, m, G, dt)
+    np.testing.assert_allclose(got, -G, rtol=ROUND_OFF, atol=1e-20)
+
+
+def test_implicit_drag_tends_to_the_explicit_one_with_a_first_order_error():
+    """For dt << tau, F_impl - F_exp = -(dt/tau)(F_exp + G) + O((dt/tau)^2): the first-order
+    term of 1/(1 + r) = 1 - r + r^2 - ...; the remainder r^2/(1 + r)|F_exp + G| is below r^2|F_exp + G|."""
+    F = np.array([[2.0e-3, -1.0e-3, 5.0e-4]])
+    u = np.array([[0.30, -0.10, 0.05]])
+    G = np.array([[4.0e-4, -1.2e-3, 0.0]])
+    tau = 0.1  # [s]: the mass that gives it, m = tau |F| / |u|
+    m = np.array([tau * np.linalg.norm(F) / np.linalg.norm(u)])
+    differences = []
+    for dt in (1e-3, 1e-4, 1e-5, 1e-6):
+        r = dt / tau
+        difference = implicit_drag(F, u, m, G, dt) - F
+        predicted = -r * (F + G)
+        assert np.max(np.abs(difference - predicted)) <= r * r * np.max(np.abs(F + G)) * (1 + 1e-6)
+        differences.append(np.max(np.abs(difference)))
+    orders = np.log10(np.array(differences[:-1]) / np.array(differences[1:]))
+    assert orders == pytest.approx(1.0, abs=0.01)  # observed order of the error in dt
+
+
+def test_implicit_drag_is_bounded_where_dt_over_tau_is_large():
+    """F_impl = F_exp/(1 + r) + (-G) r/(1 + r): a convex combination of F_exp and -G, so each
+    component lies between them for any r, and tends to -G as r grows (no overshoot, unlike an
+    explicit drag held for the interval)."""
+    F = np.array([[4.0e-2, -1.0e-2, 2.0e-3]])
+    u = np.array([[0.8, -0.2, 0.04]])
+    G = np.array([[1.0e-4, -1.5e-3, 0.0]])
+    m = np.array([1.0e-4])
+    tau = m[0] * np.linalg.norm(u) / np.linalg.norm(F)
+    low, high = np.minimum(F, -G), np.maximum(F, -G)
+    for ratio in (1e-2, 1.0, 1e2, 1e4, 1e6):
+        got = implicit_drag(F, u, m, G, ratio * tau)
+        assert np.all(got >= low - 1e-15) and np.all(got <= high + 1e-15), (ratio, got)
+    far = implicit_drag(F, u, m, G, 1e6 * tau)
+    assert np.max(np.abs(far + G)) <= 1.01e-6 * np.max(np.abs(F + G))  # (F + G)/(1 + r)
+
+
+# -- the impulse of an interval under velocity Verlet ----------------------------------------------
+def _verlet_drag_impulse(previous, now, steps, dt, setup):
+    """The drag impulse over ``steps`` velocity-Verlet steps, counted half-kick by half-kick: the
+    first half-kick uses the force of the last force computation (the previous drag, unless a
+    setup recomputed it), every force computation after a drift reads the hook's new drag."""
+    stored = now if setup else previous
+    impulse = np.zeros_like(now)
+    for _ in range(steps):
+        impulse = impulse + 0.5 * dt * stored
+        stored = now
+        impulse = impulse + 0.5 * dt * stored
+    return impulse
+
+
+@pytest.mark.parametrize("setup", [False, True])
+def test_interval_impulse_is_what_velocity_verlet_gives(setup):
+    previous = np.array([[1.0e-3, -2.0e-3, 0.0], [5.0e-4, 0.0, 1.0e-4]])
+    now = np.array([[1.5e-3, -1.0e-3, 2.0e-4], [-5.0e-4, 3.0e-4, 0.0]])
+    steps, dt = 50, 2.0e-5
+    expected = _verlet_drag_impulse(previous, now, steps, dt, setup)
+    np.testing.assert_allclose(interval_impulse(now, previous, steps, dt, setup), expected, rtol=1e-12)
+
+
+# -- non-drag forces ---------------------------------------------------------------------------------
+def _dem_gravity(g, sigma, rho, added_mass, sin_theta, streamwise):
+    """DESIGN 4.1: the DEM spheres carry sigma + C_M rho, gravity is g (sigma - rho)/(sigma + C_M rho)
+    along (sin theta, -cos theta); without the streamwise component, (0, -cos theta)."""
+    g_dem = g * (sigma - rho) / (sigma + added_mass * rho)
+    cos_theta = math.sqrt(1.0 - sin_theta ** 2)
+    return np.array([g_dem * sin_theta if streamwise else 0.0, -g_dem * cos_theta, 0.0])
+
+
+@pytest.mark.parametrize("streamwise", [True, False])
+def test_non_drag_force_is_the_momentum_balance_and_new_grains_get_their_weight(streamwise):
+    sigma, rho, c_m, g, sin_theta = 2650.0, 1000.0, 0.5, 9.81, 0.05
+    particles = ParticleConfig(density=sigma, added_mass=c_m, streamwise_gravity=streamwise)
+    estimate = NonDragForces.in_dem(particles, FluidFacts(slope=sin_theta, depth=0.04, density=rho, gravity=g))
+    weight_per_mass = _dem_gravity(g, sigma, rho, c_m, sin_theta, streamwise)
+    dt = 1.0e-3
+    mass = np.array([1.7e-4, 2.1e-4, 1.9e-4])
+
+    # interval 1: grains 7, 3, 120 seen for the first time (120 makes the tables grow)
+    ids = np.array([7, 3, 120])
+    v1 = np.array([[0.10, 0.02, 0.0], [0.30, -0.05, 0.01], [0.0, 0.0, 0.0]])
+    drag1 = np.array([[1e-4, 2e-4, 0.0], [3e-4, -1e-4, 0.0], [0.0, 1e-4, 0.0]])
+    first = estimate.estimate(ids, v1, mass, drag1, interval_index=1, interval=dt)
+    np.testing.assert_allclose(first, mass[:, None] * weight_per_mass[None, :], rtol=ROUND_OFF, atol=0.0)
+
+    # interval 2: 3 and 120 again (in another order), 7 gone, 55 new
+    ids2 = np.array([120, 55, 3])
+    v2 = np.array([[0.05, 0.01, 0.002], [0.2, 0.0, 0.0], [0.32, -0.08, 0.0]])
+    m2 = np.array([mass[2], 2.0e-4, mass[1]])
+    drag2 = np.array([[2e-4, 5e-5, 0.0], [1e-4, 1e-4, 0.0], [2.5e-4, -2e-4, 1e-5]])
+    second = estimate.estimate(ids2, v2, m2, drag2, interval_index=2, interval=dt)
+    before = {7: v1[0], 3: v1[1], 120: v1[2]}
+    expected = np.array([m2[0] * (v2[0] - before[120]) / dt - drag2[0],
+                         m2[1] * weight_per_mass,
+                         m2[2] * (v2[2] - before[3]) / dt - drag2[2]])
+    np.testing.assert_allclose(second, expected, rtol=1e-12, atol=1e-18)
+
+    # interval 4: grain 7 was last seen in interval 1, not 3: it counts as new
+    again = estimate.estimate(np.array([7]), np.array([[0.1, 0.0, 0.0]]), mass[:1], np.zeros((1, 3)),
+                              interval_index=4, interval=dt)
+    np.testing.assert_allclose(again, mass[:1, None] * weight_per_mass[None, :], rtol=ROUND_OFF, atol=0.0)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect kept for bit-identical results (issue 13 report): "
+                   "the tables start at seen = -1, which is what 'seen in interval -1' means, so in the "
+                   "run's very first interval (index 0) every grain counts as seen, with velocity 0 before")
+def test_grains_of_the_first_interval_get_their_weight():
+    particles = ParticleConfig()
+    estimate = NonDragForces.in_dem(particles, FluidFacts(slope=0.03, depth=0.04))
+    mass = np.array([2e-4])
+    got = estimate.estimate(np.array([1]), np.zeros((1, 3)), mass, np.zeros((1, 3)), interval_index=0,
+                            interval=1e-3)
+    weight = mass[0] * _dem_gravity(9.81, particles.density, 1000.0, particles.added_mass, 0.03, True)
+    np.testing.assert_allclose(got[0], weight, rtol=ROUND_OFF)
+
+
+# -- source averaging ------------------------------------------------------------------------------
+def _sequence(n, shape, seed=11):
+    rng = np.random.default_rng(seed)
+    force = rng.normal(size=(n,) + shape + (2,)) * 1e-3
+    volume = rng.uniform(0.0, 1e-7, size=(n,) + shape)
+    work = -rng.uniform(0.0, 1e-5, size=(n,) + shape)
+    return force, volume, work
+
+
+def _closed_form(X, n, a):
+    """A_n = (1 - a)^(n-1) X_1 + sum_{k=2}^{n} a (1 - a)^(n-k) X_k (X_1 taken whole), n counted from 1."""
+    total = (1.0 - a) ** (n - 1) * X[0]
+    for k in range(2, n + 1):
+        total = total + a * (1.0 - a) ** (n - k) * X[k - 1]
+    return total
+
+
+@pytest.mark.parametrize("window, interval", [(0.05, 1e-3), (0.0, 1e-3), (1e-4, 1e-3)])
+def test_source_average_follows_the_exponential_recursion_and_delivers_the_total(window, interval):
+    shape = (6, 3)
+    n = 40
+    force, volume, work = _sequence(n, shape)
+    a = 1.0 if window <= 0.0 else min(1.0, interval / window)
+    average = SourceAverage(shape, window, interval)
+    for i in range(n):
+        delivered = average.update(force[i], volume[i], work[i])
+        A_force = _closed_form(force, i + 1, a)
+        A_volume = _closed_form(volume, i + 1, a)
+        A_work = _closed_form(work, i + 1, a)
+        np.testing.assert_allclose(average.force, A_force, rtol=0, atol=ROUND_OFF * np.max(np.abs(force)))
+        np.testing.assert_allclose(average.volume, A_volume, rtol=0, atol=ROUND_OFF * np.max(volume))
+        np.testing.assert_allclose(average.work, A_work, rtol=0, atol=ROUND_OFF * np.max(np.abs(work)))
+        # the total delivered is the instantaneous total, every interval
+        scale = np.sum(np.abs(force[i]), axis=(0, 1))
+        assert np.all(np.abs(delivered.sum(axis=(0, 1)) - force[i].sum(axis=(0, 1))) <= ROUND_OFF * scale)
+        # with the averaged shape: the missing total spread with the averaged grain volume
+        missing = force[i].sum(axis=(0, 1)) - A_force.sum(axis=(0, 1))
+        shape_expected = A_force + missing[None, None, :] * (A_volume / A_volume.sum())[..., None]
+        np.testing.assert_allclose(delivered, shape_expected, rtol=0, atol=ROUND_OFF * np.max(np.abs(force)))
+
+
+def test_source_average_without_grain_volume_delivers_the_instantaneous_force():
+    average = SourceAverage((4, 2), 0.05, 1e-3)
+    force = np.full((4, 2, 2), 1e-3)
+    delivered = average.update(force, np.zeros((4, 2)), np.zeros((4, 2)))
+    np.testing.assert_array_equal(delivered, force)
+
+
+def test_x_average_sources_gives_every_cell_its_row_mean_and_keeps_the_totals():
+    rng = np.random.default_rng(5)
+    ny, nx = 4, 5
+    force = rng.normal(size=(ny, nx, 2))
+    volume = rng.uniform(size=(ny, nx))
+    work = -rng.uniform(size=(ny, nx))
+    originals = [a.copy() for a in (force, volume, work)]
+    out = x_average_sources(force, volume, work)
+    for a, averaged in zip(originals, out):
+        assert averaged.shape == a.shape
+        for j in range(ny):
+            row_mean = sum(a[j, i] for i in range(nx)) / nx
+            for i in range(nx):
+                np.testing.assert_allclose(averaged[j, i], row_mean, rtol=ROUND_OFF)
+            np.testing.assert_allclose(averaged[j].sum(axis=0), a[j].sum(axis=0), rtol=ROUND_OFF)
+        np.testing.assert_allclose(averaged.sum(axis=(0, 1)), a.sum(axis=(0, 1)), rtol=ROUND_OFF)
+    for a, original in zip((force, volume, work), originals):
+        np.testing.assert_array_equal(a, original)  # the inputs are left alone
+    out[1][0, 0] = -1.0  # the results are copies, not views of one row
+    assert out[1][0, 1] != -1.0
+
+
+# -- grain count ---------------------------------------------------------------------------------------
+def test_grain_count_counts_the_grains_that_left():
+    count = GrainCount()
+    assert count.observe(10, 0.0) == 0  # the first look sets the expectation
+    count.changed(5)   # 5 created
+    assert count.observe(15, 0.001) == 0
+    assert count.observe(12, 0.002) == 3
+    count.changed(-2)  # 2 removed on purpose
+    assert count.observe(10, 0.003) == 0
+    assert count.observe(9, 0.004) == 1
+    assert count.lost == 4 and count.expected == 9
+
+
+# -- overlap worker and timings -----------------------------------------------------------------------
+def test_switch_interval_is_lowered_inside_and_restored_after():
+    before = sys.getswitchinterval()
+    with switch_interval(5e-5):
+        assert sys.getswitchinterval() == pytest.approx(min(before, 5e-5), abs=1e-6)  # whole microseconds
+    assert sys.getswitchinterval() == before
+    with pytest.raises(ZeroDivisionError):
+        with switch_interval(5e-5):
+            1 / 0
+    assert sys.getswitchinterval() == before
+
+
+def test_overlap_worker_runs_the_work_beside_the_call_and_closes():
+    before = sys.getswitchinterval()
+    seen = {}
+    started = threading.Event()
+
+    def work():
+        seen["thread"] = threading.current_thread().name
+        seen["switch"] = sys.getswitchinterval()
+        started.set()
+
+    def engine_call(before_call):
+        before_call()
+        assert started.wait(5.0)  # the work runs while the "engine" has not returned
+        seen["engine_thread"] = threading.current_thread().name
+
+    with OverlapWorker() as worker:
+        assert not any(t.name.startswith("bedload-fluid") for t in threading.enumerate())  # started on first use
+        worker.run_beside(engine_call, work)
+        assert seen["thread"].startswith("bedload-fluid") and seen["engine_thread"] == threading.current_thread().name
+        assert seen["switch"] == pytest.approx(min(before, 5e-5), abs=1e-6)
+        assert sys.getswitchinterval() == before
+        with pytest.raises(ValueError, match="from the worker"):
+            worker.run_beside(lambda before_call: before_call(), lambda: (_ for _ in ()).throw(
+                ValueError("from the worker")))
+    assert not any(t.name.startswith("bedload-fluid") for t in threading.enumerate())
+    with pytest.raises(RuntimeError, match="closed"):
+        worker.run_beside(engine_call, work)
+
+
+def test_timings_add_the_time_of_each_block():
+    timings = Timings(("dem", "fluid"))
+    with timings.timer("dem"):
+        threading.Event().wait(0.02)
+    assert 0.02 <= timings["dem"] < 1.0 and timings["fluid"] == 0.0
+    timings.reset()
+    assert timings == {"dem": 0.0, "fluid": 0.0}
