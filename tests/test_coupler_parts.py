@@ -14,7 +14,11 @@ import threading
 import numpy as np
 import pytest
 
+from cfd.grid import Grid
+from cfd.state import Sources
+
 from coupling.config.settings import ParticleConfig
+from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.grains import GrainCount, NonDragForces, implicit_drag, interval_impulse
 from coupling.coupler.overlap import OverlapWorker, switch_interval
 from coupling.coupler.sources import SourceAverage, x_average_sources
@@ -243,6 +247,57 @@ def test_x_average_sources_gives_every_cell_its_row_mean_and_keeps_the_totals():
         np.testing.assert_array_equal(a, original)  # the inputs are left alone
     out[1][0, 0] = -1.0  # the results are copies, not views of one row
     assert out[1][0, 1] != -1.0
+
+
+# -- momentum budget of the fluid column -----------------------------------------------------------
+class _ColumnStandIn:
+    """A fluid stand-in for the budget: a state with staggered U (ny, nx), V (ny + 1, nx), and a
+    wall function u* = 0.05 U_1 (a made-up law: the budget only needs some u*(U_1))."""
+
+    def __init__(self, U):
+        self.set(U)
+
+    def set(self, U):
+        self.state = type("State", (), {"U": U, "V": np.zeros((U.shape[0] + 1, U.shape[1]))})()
+
+    def wall_shear_velocity(self, U1):
+        return 0.05 * U1
+
+
+def test_column_budget_sums_the_terms_of_the_depth_integrated_momentum_equation():
+    grid = Grid(length_x=0.1, nx=3, depth=0.04, ny=5, stretching=1.1)
+    rho, body, dt = 1000.0, 0.0113, 1e-3
+    rng = np.random.default_rng(2)
+    U = [rng.uniform(-0.5, 1.0, size=(5, 3)) for _ in range(6)]  # some reversed near the bed: the sign of u* counts
+    F_x = [rng.normal(size=(5, 3)) for _ in range(5)]
+    C = [rng.uniform(0.0, 0.3, size=(5, 3)) for _ in range(5)]
+    flow = _ColumnStandIn(U[0])
+    budget = ColumnBudget(grid, flow, body, rough_wall=True)
+    assert budget.terms(0.0) is None
+    budget.reset(time=2.0)
+    for n in range(5):
+        flow.set(U[n + 1])  # the fluid step
+        budget.accumulate(Sources(F_x=F_x[n], F_y=np.zeros((5, 3)), S_k=np.zeros((5, 3)), C=C[n]), rho, 2.0 + n * dt)
+    got = budget.terms(2.0 + 5 * dt)
+    dy = grid.dy
+    wall, particles = 0.0, 0.0
+    for n in range(5):
+        U1 = [0.5 * (U[n + 1][0, i] + U[n + 1][0, (i + 1) % 3]) for i in range(3)]  # first centres
+        wall += sum((0.05 * u) * abs(0.05 * u) for u in U1) / 3
+        particles += sum(sum(F_x[n][j, i] / (rho * (1 - C[n][j, i])) for i in range(3)) / 3 * dy[j] for j in range(5))
+    wall, particles = wall / 5, particles / 5
+    column = [sum(sum(u[j, i] for i in range(3)) / 3 * dy[j] for j in range(5)) for u in (U[0], U[5])]
+    tendency = (column[1] - column[0]) / (5 * dt)
+    assert got["intervals"] == 5 and got["body"] == body
+    assert got["wall"] == pytest.approx(wall, rel=ROUND_OFF)
+    assert got["particles"] == pytest.approx(particles, rel=ROUND_OFF)
+    assert got["tendency"] == pytest.approx(tendency, rel=1e-9)  # a difference of two sums
+    assert got["residual"] == pytest.approx((body - wall + particles - tendency) / body, rel=1e-9, abs=1e-12)
+    assert got["steady_residual"] == pytest.approx((body - wall + particles) / body, rel=ROUND_OFF)
+    # no wall shear on an erodible bed
+    smooth = ColumnBudget(grid, flow, body, rough_wall=False)
+    smooth.accumulate(Sources(F_x=F_x[0], F_y=np.zeros((5, 3)), S_k=np.zeros((5, 3)), C=C[0]), rho, 0.0)
+    assert smooth.terms(dt)["wall"] == 0.0
 
 
 # -- grain count ---------------------------------------------------------------------------------------
