@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import Any
 
+from coupling.config.engine_commands import EngineCommandError, check_engine_commands
+
 MODELS = ("saltation", "collision")
 DRAG_LAWS = ("reference", "di_felice")
 
@@ -197,9 +199,12 @@ class DemConfig:
     thermo_every : int
         LIGGGHTS thermo output interval [steps].
     extra_commands : tuple of str
-        LIGGGHTS commands executed after the model is set up (dumps, computes of your
-        own, ...). They reach the engine as given: an engine error in one of them ends
-        the run with the ERROR line and the command named.
+        LIGGGHTS commands executed after the model is set up: output commands of the
+        allow-list of ``coupling.config.engine_commands`` (dumps, computes, averaging
+        fixes, variables, groups, regions, thermo output), file names confined to the run
+        directory. Anything else is refused here (``ConfigError``) unless the CLI runs
+        with ``--allow-engine-commands``. An engine error in an allowed command ends the
+        run with the ERROR line and the command named.
     """
 
     timestep: float = 2.0e-5
@@ -214,6 +219,10 @@ class DemConfig:
               and all(isinstance(c, str) and "\n" not in c for c in commands),
               "must be a list of single-line strings")
         object.__setattr__(self, "extra_commands", tuple(commands))
+        try:
+            check_engine_commands(self.extra_commands)
+        except EngineCommandError as exc:
+            raise ConfigError(str(exc)) from None
         check_types(self, s)
         check(s, "timestep", self.timestep, 1e-8 <= self.timestep <= 1e-3, "must be in [1e-8, 1e-3] s")
         check(s, "skin", self.skin, 0.01 <= self.skin <= 2, "must be in [0.01, 2] diameters")

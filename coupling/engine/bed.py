@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.config.settings import BedConfig, BedKind, DemConfig, DomainConfig, ParticleConfig, prime_seed
+from coupling.config.engine_commands import EngineCommandError, place_in_directory
+from coupling.config.settings import (BedConfig, BedKind, ConfigError, DemConfig, DomainConfig, ParticleConfig,
+                                      prime_seed)
 from coupling.engine.liggghts import Liggghts
 from coupling.engine.templates import render
 
@@ -173,6 +175,13 @@ class GranularBed:
         self.facts: BedFacts | None = None
         self.holes_filled = 0
         self.rng = np.random.default_rng(self.seed)
+        # the case's own engine commands, their file names placed in the run directory
+        # (where the engine log is), checked before the engine sees any of them
+        try:
+            self.extra_commands = tuple(place_in_directory(line, lmp.log_file.parent)
+                                        for line in dem.extra_commands)
+        except EngineCommandError as exc:
+            raise ConfigError(str(exc)) from None
 
     # -- building ----------------------------------------------------------------
     def build(self) -> BedFacts:
@@ -338,7 +347,7 @@ class GranularBed:
         self.lmp.commands(render("integrate"))
         self.lmp.commands(render(f"model_{self.particles.model}"))
         self.lmp.commands(render("contacts"))
-        for line in self.dem.extra_commands:
+        for line in self.extra_commands:
             self.lmp.command(line)
 
     def _deposit(self, area: float, steps: int) -> int:

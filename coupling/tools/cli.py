@@ -5,11 +5,15 @@ bad setting, a missing file, an existing run directory) ends with exit code 2 an
 message, never a traceback; a run stopped by a guard ends with exit code 3 and its
 reason; a failure of the engine is reported with its ERROR line and the command that
 caused it.
+
+``--allow-engine-commands`` (run, check) lifts the allow-list of the case's LIGGGHTS
+commands (``coupling.config.engine_commands``) for this invocation only.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -17,6 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from coupling.config.engine_commands import unrestricted_engine_commands
 from coupling.config.settings import BedKind
 from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun
 
@@ -400,6 +405,11 @@ def cmd_bench(args) -> int:
     return 0
 
 
+ENGINE_COMMANDS_HELP = ("pass the case's dem.extra_commands to LIGGGHTS without the allow-list "
+                        "(only for case files you wrote yourself: a command such as 'shell' can run "
+                        "any program)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bedload", description="CFD-DEM bed-load transport on LIGGGHTS")
     sub = parser.add_subparsers(dest="command")
@@ -416,11 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the summary as JSON (last line)")
     p.add_argument("--ranks", type=int, default=0, help="launch on N MPI ranks through mpirun")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--allow-engine-commands", action="store_true", help=ENGINE_COMMANDS_HELP)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("check", help="validate a case and try it: build both phases, run a few intervals")
     p.add_argument("case", nargs="?", help="built-in case name or a .toml file")
     p.add_argument("--intervals", type=int, default=5)
+    p.add_argument("--allow-engine-commands", action="store_true", help=ENGINE_COMMANDS_HELP)
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("cases", help="list the built-in cases")
@@ -467,8 +479,14 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
+    # the opt-in is a property of this invocation, never of the case: the case validation
+    # consults the context (coupling.config.engine_commands); a supervised or MPI child
+    # gets the same command line and so the same opt-in
+    unrestricted = (unrestricted_engine_commands() if getattr(args, "allow_engine_commands", False)
+                    else contextlib.nullcontext())
     try:
-        return args.func(args)
+        with unrestricted:
+            return args.func(args)
     except UserError as exc:
         print(f"bedload: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
