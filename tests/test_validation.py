@@ -65,6 +65,45 @@ def to_toml(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# engine commands of dem.extra_commands (coupling.config.engine_commands): allowed ones that
+# the engine accepts, and ones the allow-list refuses; a fuzzed list mixes them, and
+# corrupts allowed ones with what must never pass (a path out, a substitution, a quote)
+GOOD_COMMANDS = [
+    "compute fz_ke all ke", "variable fz_v equal 2*3", "thermo_style custom step atoms ke",
+    "thermo_modify lost ignore", "dump fz_d all custom 100000 fz.*.txt id type x y z",
+    "dump fz_a all xyz 100000 fz.xyz", "region fz_r block INF INF INF INF INF INF",
+    "variable fz_s atom sqrt(vx*vx+vy*vy)",
+]
+BAD_COMMANDS = [
+    "shell touch fuzz-pwned", "python fz input 0 format s here", "include other.in", "log fuzz.log",
+    "read_restart fz.restart", "write_restart fz.restart", "print hi file fz.txt", "fix fz all print 1 hi",
+    "fix fz all addforce 1 0 0", "variable fz python f", "variable fz file fz.txt", "variable drag_x atom 0",
+    "dump fz all custom 1 ../fz.txt id", "dump fz all custom 1 /tmp/fz.txt id", "dump fz all custom 1 fz.gz id",
+    "fix fz all ave/time 1 1 1 c_thermo_temp file ../fz.txt", "thermo_modify format float %n",
+    "group bed delete", "unfix lid", "run 100",
+]
+# what replaces the file name of an allowed dump (every one must be refused)
+CORRUPTIONS = ["../fz", "/etc/fz", "${fz}", "$(1)", "sub/fz", "..", "fz.gz", '"x"', "'x'", "fz # x",
+               "fz\nshell touch x"]
+
+
+def mutate_engine_commands(rng: np.random.Generator, data: dict) -> str:
+    """Set dem.extra_commands to a random mix; returns what was done."""
+    n_good = int(rng.integers(0, 3))
+    commands = [str(c) for c in rng.choice(GOOD_COMMANDS, size=n_good, replace=False)]
+    how = str(rng.choice(["good", "bad", "corrupt", "retype"]))
+    if how == "bad":
+        commands.insert(int(rng.integers(len(commands) + 1)), str(rng.choice(BAD_COMMANDS)))
+    elif how == "corrupt":
+        good = str(rng.choice([c for c in GOOD_COMMANDS if c.startswith("dump")])).split(" ")
+        good[5] = str(rng.choice(CORRUPTIONS))
+        commands.append(" ".join(good))
+    elif how == "retype":
+        commands = [7, "shell ls", [1, 2]][int(rng.integers(3))]
+    data["dem"]["extra_commands"] = commands
+    return f"engine dem.extra_commands ({how})"
+
+
 def mutate(rng: np.random.Generator, base: dict) -> tuple[str, dict]:
     data = copy.deepcopy(base)
     tables = [k for k, v in data.items() if isinstance(v, dict)]
@@ -123,6 +162,13 @@ def test_fuzzed_case_files_end_cleanly(tmp_path):
     for i in range(200):
         what, data = mutate(rng, BASE)
         path = tmp_path / f"variant_{i:03d}.toml"
+        path.write_text(to_toml(data))
+        variants.append((what, path))
+    # engine-command variants: dem.extra_commands of allowed, refused and corrupted commands
+    for i in range(48):
+        data = copy.deepcopy(BASE)
+        what = mutate_engine_commands(rng, data)
+        path = tmp_path / f"engine_{i:03d}.toml"
         path.write_text(to_toml(data))
         variants.append((what, path))
     # a handful of broken files too
@@ -252,9 +298,11 @@ def test_an_engine_error_reaches_the_user_with_its_error_line_and_command(tmp_pa
     path = tmp_path / "engine_error.toml"
     path.write_text('[domain]\nlength_x = 0.05\nwidth = 0.03\n[supply]\ninitial_grains = 5\ncontrol = false\n'
                     '[run]\nsim_time = 0.1\n[dem]\nextra_commands = ["fix bogus all nonexistent_style"]\n')
+    # an unknown fix style is not on the allow-list of case-file commands: the opt-in of
+    # the command line lets it reach the engine
     proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(tmp_path / "out"),
-                           "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
-                          timeout=120)
+                           "--no-progress", "--allow-engine-commands"], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=120)
     assert proc.returncode == 4
     assert "Traceback" not in proc.stderr
     message = proc.stderr.strip().splitlines()[-1]
@@ -270,9 +318,10 @@ def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
                     'max_spinup = 0.2\nmin_spinup = 0.0\n[run]\nsim_time = 0.5\n'
                     '[dem]\nextra_commands = ["fix kick all addforce 1.0 0.0 0.0"]\n')
     out = tmp_path / "out"
+    # fix addforce changes the model, so it is not on the allow-list: the opt-in lets it through
     proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(out), "--no-progress",
-                           "--json"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
-                          timeout=300)
+                           "--json", "--allow-engine-commands"], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=300)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])

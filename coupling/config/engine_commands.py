@@ -54,6 +54,8 @@ inside ``unrestricted_engine_commands()``, a context that the case validation
 from __future__ import annotations
 
 import contextlib
+import fnmatch
+import os
 import re
 from contextvars import ContextVar
 from dataclasses import dataclass
@@ -62,7 +64,8 @@ from pathlib import Path
 
 SETTING = "dem.extra_commands"
 
-DUMP_STYLES = ("atom", "custom", "local", "xyz", "custom/vtk", "local/gran/vtk")
+# the manual also lists atom and atom/vtk, which the installed build does not have
+DUMP_STYLES = ("custom", "local", "xyz", "custom/vtk", "local/gran/vtk")
 COMPUTE_STYLES = (
     "atom/molecule", "bond/local", "centro/atom", "cluster/atom", "cna/atom", "com", "com/molecule",
     "contact/atom", "coord/atom", "coord/gran", "displace/atom", "erotate", "erotate/asphere",
@@ -258,9 +261,10 @@ def place_in_directory(line: str, directory: Path) -> str:
                             "command cannot carry; use a path of letters, digits and ._-/")
     words = list(command.words)
     for i in command.file_positions:
+        # a dangling link counts too: the engine's fopen would create its target
         pattern = re.sub(r"[*%]+", "*", words[i])
-        for match in directory.glob(pattern):
-            if match.is_symlink() or match.resolve().parent != directory:
-                raise _refuse(line, f"{str(match)!r} is a symbolic link")
+        for entry in os.scandir(directory):
+            if fnmatch.fnmatchcase(entry.name, pattern) and entry.is_symlink():
+                raise _refuse(line, f"{entry.path!r} is a symbolic link")
         words[i] = str(directory / words[i])
     return " ".join(words)
