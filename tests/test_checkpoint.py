@@ -141,7 +141,7 @@ def test_sigkill_leaves_a_readable_file_and_a_resumable_directory(straight, tmp_
         times = f["profiles/time"][()]
         assert len(times) >= 20 and np.all(np.diff(times) > 0)
         assert "case" in f.attrs
-    assert not (run_dir / "checkpoint" / "state.pkl.tmp").exists() or (run_dir / "checkpoint" / "state.pkl").exists()
+    assert not (run_dir / "checkpoint" / "state.h5.tmp").exists() or (run_dir / "checkpoint" / "state.h5").exists()
 
     # the directory is not overwritten without --force, and resumes without it
     code, _, err = finish(bedload(str(case), "--out", str(run_dir)))
@@ -173,7 +173,7 @@ def test_ctrl_c_stops_with_a_checkpoint_and_a_readable_file(straight, tmp_path):
     code, summary, err = finish(proc)
     assert code == 3, err
     assert summary["stop_reason"] == "interrupted by SIGINT"
-    assert (run_dir / "checkpoint" / "state.pkl").is_file()
+    assert (run_dir / "checkpoint" / "state.h5").is_file()
     with h5py.File(run_dir / "run.h5", "r") as f:
         t = f["profiles/time"][()]
         assert t.size >= 10 and t[-1] >= 0.5

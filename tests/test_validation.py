@@ -326,7 +326,7 @@ def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
     assert "Traceback" not in proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert "the DEM blew up" in summary["stop_reason"]
-    assert (out / "checkpoint" / "state.pkl").is_file()
+    assert (out / "checkpoint" / "state.h5").is_file()
     import h5py
 
     with h5py.File(out / "run.h5", "r") as h5:

@@ -529,20 +529,30 @@ class Coupler:
 
     # -- state for checkpoints ---------------------------------------------------------
     def state_dict(self) -> dict:
-        """Everything of this rank that the next interval depends on (copies; the DEM
-        itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``)."""
+        """Everything of this rank that the next interval depends on, as plain data
+        (copies; the DEM itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``).
+
+        Sources and the momentum exchange are stored as their arrays, the bed generator as
+        numpy's PCG64 state dict (str and int); ``load_state_dict`` reads exactly these keys.
+        """
         budget = getattr(self, "_budget", None)
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
                 "avg_force": self._avg_force.copy(), "avg_volume": self._avg_volume.copy(),
-                "avg_work": self._avg_work.copy(), "have_average": self._have_average,
-                "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state,
-                "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
-                "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
-                "budget": dict(budget) if budget is not None else None,
-                "grains_lost": self.grains_lost, "expected_mobile": self._expected_mobile,
+                "avg_work": self._avg_work.copy(), "have_average": bool(self._have_average),
+                "time": float(self.time), "intervals": int(self.intervals),
+                "dem_rng": self.dem.rng.bit_generator.state,
+                "needs_setup": bool(self.needs_setup), "concentration": self.concentration.copy(),
+                "sources": {name: np.array(getattr(self.sources, name)) for name in ("F_x", "F_y", "S_k", "C")},
+                "exchange": {"particles": np.array(self.exchange.particles), "fluid": np.array(self.exchange.fluid)},
+                "dem_time0": float(self._dem_time0),
+                "budget": None if budget is None else {"n": int(budget["n"]), **{
+                    key: float(budget[key]) for key in ("wall", "particles", "start", "t0")}},
+                "grains_lost": int(self.grains_lost),
+                "expected_mobile": None if self._expected_mobile is None else int(self._expected_mobile),
                 "prev_velocity": self._prev_velocity.copy(), "prev_seen": self._prev_seen.copy()}
 
     def load_state_dict(self, state: dict) -> None:
+        """Continue from a ``state_dict`` of the same case (the keys it writes, no others)."""
         self.flow.load_state_dict(state["flow"])
         self.dispersion.load_state_dict(state["dispersion"])
         self._avg_force = np.array(state["avg_force"])
@@ -552,16 +562,17 @@ class Coupler:
         self.time = float(state["time"])
         self.intervals = int(state["intervals"])
         self.dem.rng.bit_generator.state = state["dem_rng"]
-        if "needs_setup" in state:
-            self.needs_setup = bool(state["needs_setup"])
-            self.concentration = np.array(state["concentration"])
-            self.sources = state["sources"]
-            self.exchange = state["exchange"]
-            self._dem_time0 = float(state["dem_time0"])
-            if state["budget"] is not None:
-                self._budget = dict(state["budget"])
-        self.grains_lost = int(state.get("grains_lost", 0))
-        if "prev_velocity" in state:
-            self._prev_velocity = np.array(state["prev_velocity"])
-            self._prev_seen = np.array(state["prev_seen"])
-        self._expected_mobile = state.get("expected_mobile")
+        self.needs_setup = bool(state["needs_setup"])
+        self.concentration = np.array(state["concentration"])
+        self.sources = Sources(**{name: np.array(state["sources"][name]) for name in ("F_x", "F_y", "S_k", "C")})
+        self.exchange = Exchange(np.array(state["exchange"]["particles"]), np.array(state["exchange"]["fluid"]))
+        self._dem_time0 = float(state["dem_time0"])
+        budget = state["budget"]
+        if budget is not None:
+            self._budget = {"n": int(budget["n"]), **{key: float(budget[key])
+                                                      for key in ("wall", "particles", "start", "t0")}}
+        self.grains_lost = int(state["grains_lost"])
+        self._prev_velocity = np.array(state["prev_velocity"])
+        self._prev_seen = np.array(state["prev_seen"])
+        expected = state["expected_mobile"]
+        self._expected_mobile = None if expected is None else int(expected)

@@ -21,7 +21,7 @@ the run left uninterrupted.
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import json
 import logging
 import math
@@ -44,6 +44,7 @@ from coupling.driver.output import RunFile, write_json_atomic
 from coupling.driver.simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
 from coupling.driver.statistics import ParticleStatistics
 from coupling.driver.supply import SupplyController, initial_grain_count
+from coupling.engine.bed import BedFacts
 from coupling.engine.liggghts import Liggghts, version_line
 
 log = logging.getLogger(__name__)
@@ -65,6 +66,22 @@ class PhaseRecorder:
     q_sum: float = 0.0
     q_n: int = 0
     records: list = field(default_factory=list)
+
+    RECORD_KEYS = ("time", "phase", "U_mean", "u_star_bed", "q_s", "n_mobile")
+
+    def state_dict(self) -> dict:
+        """Plain data: the sums, and the records as one float array per key."""
+        return {"q_sum": float(self.q_sum), "q_n": int(self.q_n),
+                "records": {key: np.array([r[key] for r in self.records], dtype=float) for key in self.RECORD_KEYS}}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from a ``state_dict`` (the keys it writes, no others)."""
+        self.q_sum = float(state["q_sum"])
+        self.q_n = int(state["q_n"])
+        columns = [state["records"][key].tolist() for key in self.RECORD_KEYS]
+        self.records = [dict(zip(self.RECORD_KEYS, row)) for row in zip(*columns)]
+        for record in self.records:
+            record["n_mobile"] = int(record["n_mobile"])
 
 
 def depth_mean(grid, U_c: np.ndarray) -> float:
@@ -144,7 +161,8 @@ class Run:
             self.coupler = Coupler(case, self.lmp)
         else:
             self.coupler = Coupler(case, self.lmp, restore={"restart_file": ckpt["restart_path"],
-                                                           "facts": ckpt["bed_facts"], "forces": ckpt["dem_forces"]})
+                                                           "facts": BedFacts(**ckpt["bed_facts"]),
+                                                           "forces": ckpt["dem_forces"]})
             self.coupler.load_state_dict(ckpt["coupler"][self.rank])
         c = self.coupler
         c.add_interval_hook(self._record_sample)
@@ -194,7 +212,8 @@ class Run:
         self.stats.load_state_dict(ckpt["stats"][self.rank])
         self.controller.load_state_dict(r["controller"])
         self.measuring = r["measuring"]
-        self.phase = r["phase_recorder"]
+        self.phase = PhaseRecorder()
+        self.phase.load_state_dict(r["phase_recorder"])
         self.snapshot_index = r["snapshot_index"]
         self.measure_start = r["measure_start"]
         self.phase_name = r["phase"]
@@ -432,17 +451,19 @@ class Run:
 
         def state(restart_name):
             return {
-                "case": self.case.to_json(), "command": self.command, "time": c.time, "intervals": c.intervals,
-                "ranks": 1 if self.comm is None else self.comm.Get_size(),
-                "bed_facts": c.bed_facts, "dem_forces": forces, "coupler": coupler_states, "stats": stats_states,
-                "run": {"phase": self.phase_name, "controlled": self.controlled, "measuring": self.measuring,
-                        "measure_start": self.measure_start,
-                        "controller": copy.deepcopy(self.controller.state_dict()),
-                        "phase_recorder": copy.deepcopy(self.phase), "snapshot_index": self.snapshot_index,
-                        "clear_U_mean": self.clear_U_mean, "simulation": sim.state_dict(), "wall_time": wall},
-                "h5_rows": {"profiles": self.file.rows("profiles"),
-                            "snapshots/fluid": self.file.rows("snapshots/fluid"),
-                            "particles": self.snapshot_index},
+                "case": self.case.to_json(), "command": self.command, "time": float(c.time),
+                "intervals": int(c.intervals), "ranks": 1 if self.comm is None else self.comm.Get_size(),
+                "bed_facts": dataclasses.asdict(c.bed_facts), "dem_forces": forces, "coupler": coupler_states,
+                "stats": stats_states,
+                "run": {"phase": self.phase_name, "controlled": bool(self.controlled),
+                        "measuring": bool(self.measuring), "measure_start": float(self.measure_start),
+                        "controller": self.controller.state_dict(),
+                        "phase_recorder": self.phase.state_dict(), "snapshot_index": int(self.snapshot_index),
+                        "clear_U_mean": float(self.clear_U_mean), "simulation": sim.state_dict(),
+                        "wall_time": float(wall)},
+                "h5_rows": {"profiles": int(self.file.rows("profiles")),
+                            "snapshots/fluid": int(self.file.rows("snapshots/fluid")),
+                            "particles": int(self.snapshot_index)},
             }
         write_checkpoint(self.out, c.dem, state, comm=self.comm)
         c.dem.resetup()

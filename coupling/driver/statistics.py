@@ -238,15 +238,30 @@ class ParticleStatistics:
         }
 
     # -- checkpoints -------------------------------------------------------------
+    # plain-data state: arrays, then floats, then ints (``state_dict`` / ``load_state_dict``)
+    _ARRAYS = ("edges", "count", "sum_u", "sum_v", "impact_hist", "rebound_hist", "_held")
+    _FLOATS = ("area", "grain_volume", "near_bed", "sum_q", "sum_q2", "sum_hop", "max_hop", "sum_contacts",
+               "sum_grains")
+    _INTS = ("samples", "n_impacts", "n_hops", "contact_samples")
+    _TRACKER = ("last_v", "last_u", "max_y", "seen", "last_sample")
+
     def state_dict(self) -> dict:
-        out = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()
-               if k != "tracker"}
-        out["tracker"] = {k: v.copy() for k, v in self.tracker.__dict__.items()}
+        """The sums so far as plain data (copies of arrays, Python floats and ints)."""
+        out = {name: np.array(getattr(self, name)) for name in self._ARRAYS}
+        out.update({name: float(getattr(self, name)) for name in self._FLOATS})
+        out.update({name: int(getattr(self, name)) for name in self._INTS})
+        out["sum_concentration"] = None if self.sum_concentration is None else np.array(self.sum_concentration)
+        out["tracker"] = {name: np.array(getattr(self.tracker, name)) for name in self._TRACKER}
         return out
 
     def load_state_dict(self, state: dict) -> None:
-        for k, v in state.items():
-            if k == "tracker":
-                self.tracker = HopTracker(**{kk: np.array(vv) for kk, vv in v.items()})
-            else:
-                setattr(self, k, v)
+        """Continue from a ``state_dict`` (the keys it writes, no others)."""
+        for name in self._ARRAYS:
+            setattr(self, name, np.array(state[name]))
+        for name in self._FLOATS:
+            setattr(self, name, float(state[name]))
+        for name in self._INTS:
+            setattr(self, name, int(state[name]))
+        concentration = state["sum_concentration"]
+        self.sum_concentration = None if concentration is None else np.array(concentration)
+        self.tracker = HopTracker(**{name: np.array(state["tracker"][name]) for name in self._TRACKER})

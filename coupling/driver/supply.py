@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+
+import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -151,7 +153,30 @@ class SupplyController:
         return int(best_n) - n_grains
 
     def state_dict(self) -> dict:
-        return dict(self.__dict__)
+        """Every field as plain data; ``history`` as columns ``time`` [s], ``n_grains``,
+        ``q_s`` [m2/s]."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "history":
+                out[f.name] = {"time": np.array([row[0] for row in value], dtype=float),
+                               "n_grains": np.array([row[1] for row in value], dtype=np.int64),
+                               "q_s": np.array([row[2] for row in value], dtype=float)}
+            elif isinstance(value, bool):
+                out[f.name] = bool(value)
+            else:
+                out[f.name] = int(value) if f.type == "int" else float(value)
+        return out
 
     def load_state_dict(self, state: dict) -> None:
-        self.__dict__.update(state)
+        """Continue from a ``state_dict`` (its fields, no others)."""
+        for f in fields(self):
+            value = state[f.name]
+            if f.name == "history":
+                value = [(float(t), int(n), float(q)) for t, n, q in
+                         zip(value["time"].tolist(), value["n_grains"].tolist(), value["q_s"].tolist())]
+            elif f.type == "bool":
+                value = bool(value)
+            else:
+                value = int(value) if f.type == "int" else float(value)
+            setattr(self, f.name, value)

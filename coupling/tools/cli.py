@@ -217,7 +217,7 @@ def _report_run(args, summary: dict, out: Path, rank: int, run) -> int:
 def _resume_run(args) -> int:
     """``bedload run --resume DIR``: continue the run of DIR from its last checkpoint."""
     from coupling.config.case import ConfigError
-    from coupling.driver.checkpoint import NoCheckpoint, read_checkpoint
+    from coupling.driver.checkpoint import CheckpointFormatError, NoCheckpoint, read_checkpoint
     from coupling.driver.run import Run
 
     given = [name for name, value in (("a case", args.case), ("--model", args.model), ("--sim-time", args.sim_time),
@@ -230,7 +230,7 @@ def _resume_run(args) -> int:
         raise UserError(f"run directory {str(out)!r} does not exist")
     try:
         state = read_checkpoint(out)
-    except NoCheckpoint as exc:
+    except (NoCheckpoint, CheckpointFormatError) as exc:
         raise UserError(f"cannot resume: {exc}") from None
     done = out / "summary.json"
     if done.is_file():
