@@ -118,7 +118,8 @@ def _write_value(group: h5py.Group, name: str, value, path: str) -> h5py.HLObjec
         node.attrs["kind"] = np.bytes_("dict")
         for i, (key, item) in enumerate(value.items()):
             if not isinstance(key, str):
-                raise TypeError(f"checkpoint key {key!r} at {path or '/'!r} is a {type(key).__name__}, not a str")
+                raise TypeError(f"checkpoint key {key!r} at {path or '/'!r} is of type {type(key).__name__}, "
+                                "not str")
             child = _write_value(node, str(i), item, f"{path}/{key}")
             child.attrs["key"] = np.frombuffer(key.encode("utf-8"), dtype=np.uint8)
         return node
