@@ -36,7 +36,6 @@ from cfd.grid import Grid
 
 from coupling.config.packing import deposit_grains, deposit_thickness, monolayer_grains, poured_bed_grains
 from coupling.config.sediment import shields_number
-
 from coupling.config.settings import (FLOW_MODES, BedConfig, BedKind, FlowKind, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
                      check_types)
 

@@ -401,21 +401,31 @@ class Coupler:
 
     # -- state for checkpoints ---------------------------------------------------------
     def state_dict(self) -> dict:
-        """Everything of this rank that the next interval depends on (copies; the DEM
-        itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``)."""
+        """Everything of this rank that the next interval depends on, as plain data
+        (copies; the DEM itself goes to a LIGGGHTS restart file: ``coupling.driver.checkpoint``).
+
+        Sources and the momentum exchange are stored as their arrays, the bed generator as
+        numpy's PCG64 state dict (str and int); ``load_state_dict`` reads exactly these keys.
+        """
         budget = self.budget.window
         average = self.source_average
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
                 "avg_force": average.force.copy(), "avg_volume": average.volume.copy(),
-                "avg_work": average.work.copy(), "have_average": average.started,
-                "time": self.time, "intervals": self.intervals, "dem_rng": self.dem.rng.bit_generator.state,
-                "needs_setup": self.needs_setup, "concentration": self.concentration.copy(),
-                "sources": self.sources, "exchange": self.exchange, "dem_time0": self._dem_time0,
-                "budget": dict(budget) if budget is not None else None,
-                "grains_lost": self.grain_count.lost, "expected_mobile": self.grain_count.expected,
+                "avg_work": average.work.copy(), "have_average": bool(average.started),
+                "time": float(self.time), "intervals": int(self.intervals),
+                "dem_rng": self.dem.rng.bit_generator.state,
+                "needs_setup": bool(self.needs_setup), "concentration": self.concentration.copy(),
+                "sources": {name: np.array(getattr(self.sources, name)) for name in ("F_x", "F_y", "S_k", "C")},
+                "exchange": {"particles": np.array(self.exchange.particles), "fluid": np.array(self.exchange.fluid)},
+                "dem_time0": float(self._dem_time0),
+                "budget": None if budget is None else {"n": int(budget["n"]), **{
+                    key: float(budget[key]) for key in ("wall", "particles", "start", "t0")}},
+                "grains_lost": int(self.grain_count.lost),
+                "expected_mobile": None if self.grain_count.expected is None else int(self.grain_count.expected),
                 "prev_velocity": self.non_drag.velocity.copy(), "prev_seen": self.non_drag.seen.copy()}
 
     def load_state_dict(self, state: dict) -> None:
+        """Continue from a ``state_dict`` of the same case (the keys it writes, no others)."""
         self.flow.load_state_dict(state["flow"])
         self.dispersion.load_state_dict(state["dispersion"])
         average = self.source_average
@@ -426,19 +436,20 @@ class Coupler:
         self.time = float(state["time"])
         self.intervals = int(state["intervals"])
         self.dem.rng.bit_generator.state = state["dem_rng"]
-        if "needs_setup" in state:
-            self.needs_setup = bool(state["needs_setup"])
-            self.concentration = np.array(state["concentration"])
-            self.sources = state["sources"]
-            self.exchange = state["exchange"]
-            self._dem_time0 = float(state["dem_time0"])
-            if state["budget"] is not None:
-                self.budget.window = dict(state["budget"])
-        self.grain_count.lost = int(state.get("grains_lost", 0))
-        if "prev_velocity" in state:
-            self.non_drag.velocity = np.array(state["prev_velocity"])
-            self.non_drag.seen = np.array(state["prev_seen"])
-        self.grain_count.expected = state.get("expected_mobile")
+        self.needs_setup = bool(state["needs_setup"])
+        self.concentration = np.array(state["concentration"])
+        self.sources = Sources(**{name: np.array(state["sources"][name]) for name in ("F_x", "F_y", "S_k", "C")})
+        self.exchange = Exchange(np.array(state["exchange"]["particles"]), np.array(state["exchange"]["fluid"]))
+        self._dem_time0 = float(state["dem_time0"])
+        budget = state["budget"]
+        if budget is not None:
+            self.budget.window = {"n": int(budget["n"]), **{key: float(budget[key])
+                                                            for key in ("wall", "particles", "start", "t0")}}
+        self.grain_count.lost = int(state["grains_lost"])
+        self.non_drag.velocity = np.array(state["prev_velocity"])
+        self.non_drag.seen = np.array(state["prev_seen"])
+        expected = state["expected_mobile"]
+        self.grain_count.expected = None if expected is None else int(expected)
 
 
 def _make_flow(case: Case, grid, flow_config, solve: bool):
