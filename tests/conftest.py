@@ -15,6 +15,18 @@ os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
 os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
 
 
+def pytest_addoption(parser):
+    parser.addoption("--regenerate-reference", action="store_true", default=False,
+                     help="rewrite tests/reference/*.json from new runs (tests/test_regression.py) instead of "
+                          "comparing with them; never done otherwise")
+
+
+@pytest.fixture
+def regenerate_reference(request) -> bool:
+    """True when pytest was given ``--regenerate-reference``."""
+    return bool(request.config.getoption("--regenerate-reference"))
+
+
 @pytest.fixture
 def lmp(tmp_path):
     """An open serial LIGGGHTS instance logging into the test's directory."""
