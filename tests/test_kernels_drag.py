@@ -66,16 +66,54 @@ def test_di_felice_with_no_grains_around_equals_single_particle_law():
     np.testing.assert_array_equal(drag_force(u_rel, D, RHO, NU, DragLaw("di_felice"), voidage=1.0), single)
 
 
-def test_di_felice_voidage_factor():
-    rng = np.random.default_rng(5)
-    u_rel = rng.normal(scale=0.5, size=(40, 2))
-    eps = rng.uniform(0.4, 1.0, 40)
-    re_p = np.linalg.norm(u_rel, axis=1) * D / NU
-    chi = 3.7 - 0.65 * np.exp(-0.5 * (1.5 - np.log10(re_p)) ** 2)
-    expected = drag_force(u_rel, D, RHO, NU) * (eps ** (-chi))[:, None]
-    np.testing.assert_allclose(drag_force(u_rel, D, RHO, NU, "di_felice", voidage=eps), expected, rtol=1e-13)
-    # chi has its minimum 3.05 at log10 Re_p = 1.5.
+# Di Felice (1994) as implemented today (coupling.kernels.drag, the *interstitial* form):
+#     F = F_ref(u_r) alpha^(-chi),   chi = 3.7 - 0.65 exp(-(1.5 - log10 Re)^2 / 2),   Re = |u_r| d / nu,
+#     F_ref = 1/2 rho (0.4 + 24/Re) (pi/4) d^2 |u_r| u_r,
+# with u_r the interstitial relative velocity and Re built from it. Issue 11 replaces it by
+# the superficial form (Re_s = alpha |u_r| d/nu, alpha^(2 - chi), Dallavalle C_D); this table
+# is for today's law and must be recomputed then.
+# Tabulated once with a pocket-calculator evaluation of the lines above (Python's math module,
+# scalar floats), for d = 5 mm, rho = 1000 kg/m3, nu = 1e-6 m2/s, u_r = Re nu/d along x.
+# Hand check of one row (Re = 100, alpha = 0.6): chi = 3.7 - 0.65 exp(-0.125) = 3.7 - 0.65 *
+# 0.8824969 = 3.1263770; 0.6^(-3.1263770) = exp(3.1263770 * 0.5108256) = exp(1.5970362) = 4.938361;
+# F_ref = 0.5 * 1000 * 0.64 * (pi/4) * 2.5e-5 * 0.02^2 = 2.513274e-6 N; F = 1.241145e-5 N.
+DI_FELICE_TABLE = [
+    # Re,        alpha, chi,            alpha^(-chi),     F [N]
+    (1.0, 1.0, 3.488975896217, 1.000000000000e+00, 9.581857593449e-09),
+    (1.0, 0.8, 3.488975896217, 2.178295024462e+00, 2.087211272091e-08),
+    (1.0, 0.6, 3.488975896217, 5.943262877214e+00, 5.694749852990e-08),
+    (1.0, 0.45, 3.488975896217, 1.621560588947e+01, 1.553756264244e-07),
+    (10**1.5, 1.0, 3.050000000000, 1.000000000000e+00, 4.551172806534e-07),
+    (10**1.5, 0.8, 3.050000000000, 1.975038380855e+00, 8.988740970806e-07),
+    (10**1.5, 0.6, 3.050000000000, 4.749399326572e+00, 2.161533706246e-06),
+    (10**1.5, 0.45, 3.050000000000, 1.142093955333e+01, 5.197866952017e-06),
+    (100.0, 1.0, 3.126377013320, 1.000000000000e+00, 2.513274122872e-06),
+    (100.0, 0.8, 3.126377013320, 2.008987511425e+00, 5.049136325637e-06),
+    (100.0, 0.6, 3.126377013320, 4.938360966346e+00, 1.241145482612e-05),
+    (100.0, 0.45, 3.126377013320, 1.213915412378e+01, 3.050902193284e-05),
+    (1000.0, 1.0, 3.488975896217, 1.000000000000e+00, 1.665044106403e-04),
+    (1000.0, 0.8, 3.488975896217, 2.178295024462e+00, 3.626957292487e-04),
+    (1000.0, 0.6, 3.488975896217, 5.943262877214e+00, 9.895794826507e-04),
+    (1000.0, 0.45, 3.488975896217, 1.621560588947e+01, 2.699969901801e-03),
+]
+
+
+@pytest.mark.parametrize("re_p,alpha,chi,factor,force", DI_FELICE_TABLE)
+def test_di_felice_against_values_tabulated_by_hand(re_p, alpha, chi, factor, force):
+    """The tabulated values have 13 significant digits: 1e-11 relative is their rounding."""
+    u = re_p * NU / D
+    assert di_felice_exponent(re_p) == pytest.approx(chi, rel=1e-11)
+    f_df = drag_force(np.array([[u, 0.0]]), D, RHO, NU, "di_felice", voidage=np.array([alpha]))
+    f_ref = drag_force(np.array([[u, 0.0]]), D, RHO, NU, "reference")
+    assert f_df[0, 0] == pytest.approx(force, rel=1e-11)
+    assert f_df[0, 0] / f_ref[0, 0] == pytest.approx(factor, rel=1e-11)
+    assert f_df[0, 1] == 0.0
+
+
+def test_di_felice_exponent_minimum():
+    # chi has its minimum 3.05 at log10 Re_p = 1.5 and tends to 3.7 far from it.
     assert di_felice_exponent(10**1.5) == pytest.approx(3.05, rel=1e-14)
+    assert di_felice_exponent(np.array([1e-6, 1e9])) == pytest.approx([3.7, 3.7], abs=1e-6)
 
 
 def test_drag_law_is_validated():
