@@ -34,18 +34,31 @@ def test_action_equals_reaction_in_every_interval(tmp_path):
 
 
 def test_terminal_settling_velocity_within_one_percent(tmp_path):
-    """One grain released in still water through LIGGGHTS and the coupler; the expected value
-    is computed here from the force balance with the reference drag law (about 0.51 m/s)."""
-    from coupling.kernels.drag import terminal_velocity
+    """One grain released in still water through LIGGGHTS and the coupler (``verify``'s check).
 
+    Expected value solved here from the drag law of DESIGN 4.1 written out, not from
+    ``coupling.kernels.drag``: weight less buoyancy = drag,
+    (s - 1) rho (pi/6) d^3 g = 1/2 rho (0.4 + 24 nu/(w d)) (pi/4) d^2 w^2, solved for w by
+    bisection. The 1 % tolerance is the requirement of the check (the grain has fallen 0.6 s,
+    some 6 response times w/g' of the implicit drag, so it is at terminal speed to far better
+    than that)."""
     check = verify.check_settling_velocity(tmp_path)
     case = verify.settling_case()
     p, f = case.particles, case.flow
-    expected = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity,
-                                 f.gravity * math.sqrt(1 - f.slope ** 2))
+    d, s, nu = p.diameter, p.density / f.density, f.viscosity
+    g = f.gravity * math.sqrt(1 - f.slope ** 2)
+
+    def excess_drag(w):  # drag minus submerged weight, per unit (pi/8) rho d^2
+        return (0.4 + 24.0 * nu / (w * d)) * w * w - 4.0 / 3.0 * (s - 1.0) * g * d
+
+    lo, hi = 1e-6, 10.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess_drag(mid) < 0 else (lo, mid)
+    expected = 0.5 * (lo + hi)
+    assert expected == pytest.approx(0.50550, abs=1e-5)  # the hand value of verify's docstring
     assert check["expected"] == pytest.approx(expected, rel=1e-12)
-    assert 0.45 < expected < 0.55
-    assert check["measured"] == pytest.approx(expected, rel=0.01)
+    assert check["measured"] == pytest.approx(expected, rel=0.01), check
 
 
 def _flying_grains(c: Coupler, n: int):

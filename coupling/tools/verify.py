@@ -9,7 +9,8 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   ratio of normal velocities after/before is the configured e (Hertz damping from e).
 - ``settling_velocity``: one grain (d = 5 mm, sigma/rho = 2.6) released in still water,
   through LIGGGHTS and the coupler; expected from the force balance with the
-  reference drag law (``coupling.kernels.drag.terminal_velocity``).
+  reference drag law C_D = 0.4 + 24/Re written out here (a quadratic in w,
+  `settling_velocity_from_force_balance`), not from ``coupling.kernels.drag``.
 - ``momentum_exchange``: grains in flight under the two-way k-epsilon flow; over every
   interval the change of the grains' momentum measured in LIGGGHTS, less gravity, equals
   the impulse the fluid lost.
@@ -107,9 +108,40 @@ def settling_case(depth: float = 0.6) -> Case:
         dispersion={"enabled": False}, supply={"q_s": 0.0})
 
 
+def settling_velocity_from_force_balance(diameter: float, density_ratio: float, viscosity: float,
+                                         gravity: float, c_d_infinity: float = 0.4) -> float:
+    """Still-water terminal velocity w of a sphere under the reference drag law, solved here
+    from the law written out (independently of ``coupling.kernels.drag``) [m/s].
+
+    Weight less buoyancy equals drag, with C_D = C_Dinf + 24/Re, Re = w d/nu (DESIGN 4.1)::
+
+        (sigma - rho) (pi/6) d^3 g = 1/2 rho C_D (pi/4) d^2 w^2
+        <=>  C_Dinf w^2 + (24 nu/d) w - (4/3) (sigma/rho - 1) g d = 0,
+
+    a quadratic in w with one positive root. For the flume beads (d = 5 mm, sigma/rho = 2.6,
+    nu = 1e-6 m2/s, g = 9.81 m/s2): b = 4.8e-3 m/s, c = 0.10464 m2/s2,
+    w = (-b + sqrt(b^2 + 4 * 0.4 * c)) / 0.8 = 0.50550 m/s.
+
+    Parameters
+    ----------
+    diameter : float
+        d [m].
+    density_ratio : float
+        sigma/rho [-].
+    viscosity : float
+        nu [m^2/s].
+    gravity : float
+        Bed-normal gravity [m/s^2].
+    c_d_infinity : float
+        C_Dinf [-].
+    """
+    b = 24.0 * viscosity / diameter
+    c = 4.0 / 3.0 * (density_ratio - 1.0) * gravity * diameter
+    return (-b + math.sqrt(b * b + 4.0 * c_d_infinity * c)) / (2.0 * c_d_infinity)
+
+
 def check_settling_velocity(workdir: Path) -> dict:
     from coupling.coupler.coupler import Coupler
-    from coupling.kernels.drag import terminal_velocity
 
     case = settling_case()
     with Liggghts(workdir / "settling.log") as lmp:
@@ -128,9 +160,10 @@ def check_settling_velocity(workdir: Path) -> dict:
         height = float(c.sample.y[0])
     p, f = case.particles, case.flow
     g_normal = f.gravity * math.sqrt(1.0 - f.slope ** 2)
-    expected = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity, g_normal)
+    expected = settling_velocity_from_force_balance(p.diameter, p.density / f.density, f.viscosity, g_normal)
     return _result("settling_velocity", measured, expected, 0.01, abs(measured - expected) <= 0.01 * expected,
-                   f"mean relative fall speed over 0.6-0.7 s after release, grain at y = {height:.3f} m")
+                   f"mean relative fall speed over 0.6-0.7 s after release, grain at y = {height:.3f} m; "
+                   "expected: the force balance with C_D = 0.4 + 24/Re solved as a quadratic")
 
 
 def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
