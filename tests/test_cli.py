@@ -74,7 +74,10 @@ def test_verify_json_lists_every_check_and_they_pass():
                    "settling_velocity")
     checks = json.loads(proc.stdout.strip().splitlines()[-1])
     names = {c["name"] for c in checks}
-    assert {"free_fall", "volume_projection", "fluctuation_stress", "settling_velocity"} <= names
+    assert {"free_fall", "volume_projection", "settling_velocity"} <= names
+    # the fluctuation check reports each statistic at five heights
+    assert {f"fluctuation_{q}@{y}h" for q in ("stress", "sigma_u", "sigma_v")
+            for y in ("0.1", "0.3", "0.5", "0.7", "0.9")} <= names
     for c in checks:
         assert set(c) >= {"name", "measured", "expected", "tolerance", "passed"}
         assert c["passed"], c

@@ -22,18 +22,38 @@ def uniform_turbulence(n, k=K, eps=EPS, stress=STRESS):
     return np.full(n, k), np.full(n, eps), np.full(n, NU_T), np.full(n, stress / NU_T)
 
 
-def test_sampled_reynolds_stress_and_intensities():
-    # N = 200 000 independent grains. Relative standard errors: sigma_u, sigma_v
-    # 1/sqrt(2N) = 0.16 %; <u'v'> sqrt(1 + gamma^2)/(gamma sqrt(N)) = 0.51 % with
-    # gamma = 0.49. The 2 % tolerance is about 4 standard errors.
-    n = 200_000
-    ids = np.random.default_rng(0).permutation(n) + 1
-    dispersion = EddyDispersion(seed=2024)
-    u, v = dispersion.sample(ids, *uniform_turbulence(n), dt=1e-3)
-    assert np.mean(u * v) == pytest.approx(-STRESS, rel=0.02)
-    assert np.std(u) == pytest.approx(1.052 * np.sqrt(K), rel=0.02)
-    assert np.std(v) == pytest.approx(0.581 * np.sqrt(K), rel=0.02)
-    assert abs(np.mean(u)) < 4 * 1.052 * np.sqrt(K / n)
+def test_sampled_statistics_follow_the_case_coefficients_at_several_heights():
+    """Grains at five heights of an open-channel profile (Nezu's k = 4.78 u*^2 exp(-2 y/h),
+    -<uv> = u*^2 (1 - y/h)), with coefficients of a case that are not the defaults
+    (c_u = 1.2, c_v = 0.7), all sampled in one call. Per height, the sampled sigma_u, sigma_v
+    and -<u'v'> against c_u sqrt(k), c_v sqrt(k) and nu_t dU/dy, within 4 standard errors:
+    1/sqrt(2N) for a standard deviation, sqrt(1 + gamma^2)/(gamma sqrt(N)) for <u'v'> with
+    gamma = -<uv>/(sigma_u sigma_v) (0.15 to 0.34 here, none clipped)."""
+    from coupling.config.case import Case
+
+    case = Case().replace(dispersion={"c_u": 1.2, "c_v": 0.7})
+    c_u, c_v = case.dispersion.c_u, case.dispersion.c_v
+    u_star, n = 0.1, 200_000
+    heights = np.array([0.1, 0.3, 0.5, 0.7, 0.9])  # y/h
+    k_h = 4.78 * u_star**2 * np.exp(-2 * heights)
+    stress_h = u_star**2 * (1 - heights)
+    nu_t_h = 0.41 * u_star * heights * 0.04 * (1 - heights)  # any positive eddy viscosity
+    which = np.repeat(np.arange(heights.size), n)
+    ids = np.random.default_rng(0).permutation(which.size) + 1
+    dispersion = EddyDispersion(seed=2024, parameters=case.dispersion)
+    u, v = dispersion.sample(ids, k_h[which], np.full(which.size, EPS), nu_t_h[which],
+                             (stress_h / nu_t_h)[which], dt=1e-3)
+    for h in range(heights.size):
+        at = which == h
+        su, sv = c_u * np.sqrt(k_h[h]), c_v * np.sqrt(k_h[h])
+        gamma = stress_h[h] / (su * sv)
+        assert 0.1 < gamma < 0.99
+        tol_sigma = 4 / np.sqrt(2 * n)
+        tol_stress = 4 * np.sqrt(1 + gamma**2) / (gamma * np.sqrt(n))
+        assert np.std(u[at]) == pytest.approx(su, rel=tol_sigma), heights[h]
+        assert np.std(v[at]) == pytest.approx(sv, rel=tol_sigma), heights[h]
+        assert -np.mean(u[at] * v[at]) == pytest.approx(stress_h[h], rel=tol_stress), heights[h]
+        assert abs(np.mean(u[at])) < 4 * su / np.sqrt(n)
 
 
 def test_correlation_is_clipped():

@@ -16,9 +16,11 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   the impulse the fluid lost.
 - ``volume_projection``: the projection of the grain volumes (grains straddling cells,
   the periodic seam and the bed) conserves the total.
-- ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v``: 200 000
-  sampled fluctuations at y = 0.2 h of the clear-water k-epsilon solution against
-  -<uv> = nu_t dU/dy, sigma_u = 1.052 sqrt(k), sigma_v = 0.581 sqrt(k).
+- ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v`` (one result each
+  at y = 0.1, 0.3, 0.5, 0.7 and 0.9 h, named ``fluctuation_stress@0.1h`` and so on):
+  200 000 sampled fluctuations per height in the clear-water k-epsilon solution against
+  -<u'v'> = nu_t dU/dy, sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k) with the case's c_u,
+  c_v, within 4 standard errors of the sample statistics.
 - ``clear_water_log_law``: the steady clear-water depth-mean velocity of case S1 against
   (u*/kappa)(ln(30 h/k_s) - 1).
 """
@@ -223,32 +225,63 @@ def _clear_water(case: Case):
     return flow
 
 
+FLUCTUATION_HEIGHTS = (0.1, 0.3, 0.5, 0.7, 0.9)  # y/h, nearest cell centres
+FLUCTUATION_SAMPLES = 200_000  # independent grains per height
+FLUCTUATION_STANDARD_ERRORS = 4.0  # tolerance of each statistic, in its standard errors
+
+
 def check_fluctuations() -> list[dict]:
+    """Sampled fluctuation statistics at several heights against the formulas of DESIGN 4.2
+    with the case's own coefficients: sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k),
+    -<u'v'> = nu_t dU/dy, with k, nu_t at the cell centre and dU/dy the central difference of
+    the centre velocities written out here.
+
+    At each height ``FLUCTUATION_SAMPLES`` grains draw once (independent Gaussians). For
+    Gaussian u', v' the relative standard error of a sampled standard deviation is
+    1/sqrt(2N), that of <u'v'> is sqrt(1 + gamma^2)/(gamma sqrt(N)) with gamma the expected
+    correlation; each statistic must lie within ``FLUCTUATION_STANDARD_ERRORS`` of them
+    (relative tolerance 0.6 % for the intensities, 2 % to 4 % for the stress)."""
     from cfd.diagnostics import cell_velocity, centre_velocity_gradient
 
     from coupling.kernels.dispersion import EddyDispersion
 
     case = Case()
+    c_u, c_v = case.dispersion.c_u, case.dispersion.c_v
     flow = _clear_water(case)
     grid = flow.grid
+    y = grid.y_centres
     U_c = cell_velocity(flow.state.U, flow.state.V)[0]
-    dUdy = centre_velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
-    j = int(np.argmin(np.abs(grid.y_centres - 0.2 * case.flow.depth)))
-    k, eps = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0])
-    nu_t, g = float(flow.eddy_viscosity()[j, 0]), float(dUdy[j, 0])
-    n = 200_000
-    disp = EddyDispersion(12345)
-    ids = np.arange(1, n + 1)
-    u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, g), 1e-3)
-    stress, su, sv = float(np.mean(u * v)), float(np.std(u)), float(np.std(v))
-    return [
-        _result("fluctuation_stress", stress, -nu_t * g, 0.02, abs(stress + nu_t * g) <= 0.02 * nu_t * g,
-                "sampled <u'v'> against -nu_t dU/dy at y = 0.2 h, 200 000 samples"),
-        _result("fluctuation_sigma_u", su, 1.052 * math.sqrt(k), 0.02, abs(su / (1.052 * math.sqrt(k)) - 1) <= 0.02,
-                "sampled sigma_u against 1.052 sqrt(k)"),
-        _result("fluctuation_sigma_v", sv, 0.581 * math.sqrt(k), 0.02, abs(sv / (0.581 * math.sqrt(k)) - 1) <= 0.02,
-                "sampled sigma_v against 0.581 sqrt(k)"),
-    ]
+    # what the coupler hands to the sampler
+    dUdy = centre_velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), flow.config.constants.kappa)
+    nu_t_cells = flow.eddy_viscosity()
+    n = FLUCTUATION_SAMPLES
+    disp = EddyDispersion(12345, case.dispersion)
+    out: list[dict] = []
+    for i, fraction in enumerate(FLUCTUATION_HEIGHTS):
+        j = int(np.argmin(np.abs(y - fraction * case.flow.depth)))
+        if not 0 < j < grid.ny - 1:
+            raise ValueError(f"height {fraction} h is not an interior cell centre")
+        k, eps, nu_t = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0]), float(nu_t_cells[j, 0])
+        ids = np.arange(1, n + 1) + i * n
+        u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, float(dUdy[j, 0])), 1e-3)
+        # expected, from the formulas
+        shear = (U_c[j + 1, 0] - U_c[j - 1, 0]) / (y[j + 1] - y[j - 1])
+        stress_expected = nu_t * shear
+        su_expected, sv_expected = c_u * math.sqrt(k), c_v * math.sqrt(k)
+        gamma = stress_expected / (su_expected * sv_expected)
+        if not gamma > 0.0:
+            raise ValueError(f"no positive shear stress at {fraction} h: choose another height")
+        tol_sigma = FLUCTUATION_STANDARD_ERRORS / math.sqrt(2 * n)
+        tol_stress = FLUCTUATION_STANDARD_ERRORS * math.sqrt(1 + gamma * gamma) / (gamma * math.sqrt(n))
+        stress, su, sv = -float(np.mean(u * v)), float(np.std(u)), float(np.std(v))
+        where = f"y = {y[j] / case.flow.depth:.3f} h, {n} samples, tolerance {FLUCTUATION_STANDARD_ERRORS:g} SE"
+        for name, measured, expected, tol, formula in (
+                ("stress", stress, stress_expected, tol_stress, "-<u'v'> against nu_t dU/dy"),
+                ("sigma_u", su, su_expected, tol_sigma, f"sigma_u against c_u sqrt(k), c_u = {c_u}"),
+                ("sigma_v", sv, sv_expected, tol_sigma, f"sigma_v against c_v sqrt(k), c_v = {c_v}")):
+            out.append(_result(f"fluctuation_{name}@{fraction:.1f}h", measured, expected, tol,
+                               abs(measured / expected - 1) <= tol, f"sampled {formula} at {where}"))
+    return out
 
 
 def check_clear_water_log_law() -> dict:
@@ -294,9 +327,9 @@ def run_checks(only: list[str] | None = None) -> list[dict]:
 
 
 def format_checks(checks: list[dict]) -> str:
-    lines = [f"{'check':<22}{'measured':>14}{'expected':>14}{'tolerance':>11}  result"]
+    lines = [f"{'check':<26}{'measured':>14}{'expected':>14}{'tolerance':>11}  result"]
     for c in checks:
-        lines.append(f"{c['name']:<22}{c['measured']:>14.6g}{c['expected']:>14.6g}{c['tolerance']:>11.1e}  "
+        lines.append(f"{c['name']:<26}{c['measured']:>14.6g}{c['expected']:>14.6g}{c['tolerance']:>11.1e}  "
                      f"{'pass' if c['passed'] else 'FAIL'}")
     passed = sum(c["passed"] for c in checks)
     lines.append(f"{passed} passed, {len(checks) - passed} failed")
