@@ -13,7 +13,7 @@ import pytest
 
 from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
-from coupling.engine.bed import MOBILE_TYPE
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools import verify
 
@@ -116,21 +116,46 @@ def test_overlapping_fluid_and_dem_changes_nothing(tmp_path):
     assert np.array_equal(x1, x2) and np.array_equal(U1, U2)
 
 
-def test_one_way_log_law_flow_is_not_changed_by_the_grains(tmp_path):
-    case = small_case(coupling={"flow": "log_law"})
+def test_one_way_log_law_flow_reaches_the_grains_at_their_heights(tmp_path):
+    """One-way coupling to the imposed log law (``coupling.flow = "log_law"``, no fluctuations):
+    in every interval each grain sees U(y) = (u*/kappa) ln(30 y/k_s), u* = sqrt(g h i_b), at
+    its own height above the bed level, up to the error of linear interpolation between cell
+    centres (the flow lives at the centres): for ln y between centres y_j < y_j+1 that error
+    is at most (u*/kappa) (y_j+1 - y_j)^2 / (8 y_j^2), the maximum of |U''| dy^2/8. (Replaces
+    a test that the imposed flow stays unchanged, which holds by construction: the imposed
+    flow's ``advance`` only moves its clock.) The heights are measured here from the engine's
+    atom positions: y = y_DEM - (crest - 0.25 d), the crest the mean top of the frozen bed
+    grains (DESIGN 4.3). The grains are carried by the flow and lag it."""
+    case = small_case(coupling={"flow": "log_law"}, dispersion={"enabled": False})
+    f, d = case.flow, case.particles.diameter
+    u_star = math.sqrt(f.gravity * f.depth * f.slope)
     with Liggghts(tmp_path / "log") as lmp:
         c = Coupler(case, lmp)
-        U0 = c.flow.state.U.copy()
+        yc = c.grid.y_centres
+        bed = lmp.atom_array("type") == BED_TYPE
+        bed_level = float(np.mean(lmp.atom_array("x")[bed, 1] + 0.5 * d)) - case.bed.crest_offset * d
         _flying_grains(c, 60)
-        for _ in range(100):
+        worst, checked, grain_u, seen_u = -math.inf, 0, [], []
+        for i in range(100):
+            mobile = lmp.atom_array("type") == MOBILE_TYPE
+            height = dict(zip(lmp.atom_array("id")[mobile].tolist(), lmp.atom_array("x")[mobile, 1] - bed_level))
             c.step()
-        assert np.array_equal(c.flow.state.U, U0)
-        # the imposed flow is the rough-wall log law with u* = sqrt(g h i_b)
-        y = c.grid.y_centres
-        u_star = case.shear_velocity
-        expected = u_star / 0.41 * np.log(30 * y / case.roughness)
-        assert c.flow.state.U[:, 0] == pytest.approx(expected, rel=1e-12)
-        assert np.mean(c.sample.u) > 0.05  # the grains are carried by it
+            s = c.sample
+            y = np.array([height[i] for i in s.ids.tolist()])
+            expected = np.where(y > case.roughness / 30, u_star / 0.41 * np.log(30 * np.maximum(y, 1e-12) / case.roughness),
+                                0.0)
+            j = np.clip(np.searchsorted(yc, y) - 1, 0, yc.size - 2)
+            between = (y > yc[0]) & (y < yc[-1])
+            bound = np.where(between, u_star / 0.41 * (yc[j + 1] - yc[j]) ** 2 / (8 * yc[j] ** 2), 0.0) + 1e-12
+            assert np.all(y < yc[-1])  # no grain above the last centre, where U is held constant
+            worst = max(worst, float(np.max(np.abs(s.fluid_u - expected) / bound)))
+            checked += y.size
+            if i >= 50:
+                grain_u.append(s.u.mean())
+                seen_u.append(s.fluid_u.mean())
+    assert checked == 6000
+    assert worst <= 1.0, worst
+    assert 0.05 < np.mean(grain_u) < np.mean(seen_u)
 
 
 def test_erodible_bed_under_log_law_flow(tmp_path):
