@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupling.config.case import Case
+from coupling.config.case import Case, load_case
 from coupling.driver.run import Run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,7 +76,19 @@ def test_short_run_of_case_S1(tmp_path, model):
         assert s["grain_contacts"] == 0
     else:
         assert s["grain_contacts"] > 0
-    assert 0.3 * s["q_s_target"] < s["q_s"] < 3 * s["q_s_target"]
+    # The spin-up controller's own tolerance (supply.tolerance, coupling.config.case.SupplyConfig;
+    # 10 % in case S1): the measured phase must carry the supply within it. The one allowed
+    # exception is the controller's verdict that the flow cannot carry the supply (the
+    # collision model at the flume conditions, see the README): then the transport must be
+    # short of the target by more than the tolerance, or the verdict is wrong.
+    tolerance = load_case(ROOT / "cases" / "S1.toml").supply.tolerance
+    assert tolerance == 0.1
+    if s["spinup_capacity_limited"]:
+        assert model == "collision"
+        assert s["q_s"] < (1 - tolerance) * s["q_s_target"], s
+    else:
+        assert s["spinup_converged"], s
+        assert abs(s["q_s"] / s["q_s_target"] - 1) <= tolerance, (s["q_s"], s["q_s_target"])
     budget = s["momentum_budget"]
     assert budget["particles"] < -0.2 * budget["body"]  # the grains carry a good part of the shear
     assert abs(budget["residual"]) < 1e-3, budget
@@ -87,6 +99,20 @@ def _batch_error(series: np.ndarray, batches: int = 8) -> float:
     """Standard error of the mean of a correlated series from batch means."""
     means = np.array([b.mean() for b in np.array_split(series, batches)])
     return float(means.std(ddof=1) / math.sqrt(batches))
+
+
+#: one-sided 95 % point of Student's t with 7 degrees of freedom (8 batch means)
+T_95_7DOF = 1.895
+
+
+def equivalence(a: np.ndarray, b: np.ndarray, bound: float) -> tuple[bool, float, float]:
+    """Two one-sided tests at 95 % that the means of the paired record series ``a`` and ``b``
+    differ by less than ``bound``: |mean(b - a)| + t SE <= bound, SE the batch-means standard
+    error of the difference series (8 batches). Returns (equivalent, difference, SE)."""
+    difference = np.asarray(b) - np.asarray(a)
+    se = _batch_error(difference)
+    d = float(difference.mean())
+    return abs(d) + T_95_7DOF * se <= bound, d, se
 
 
 def _fixed_count_run(tmp_path, interval: float):
@@ -102,16 +128,29 @@ def _fixed_count_run(tmp_path, interval: float):
     return summary, q, U
 
 
-def test_halving_the_coupling_interval_changes_results_less_than_the_sampling_error(tmp_path):
-    """Same grains (50, fixed count), same seed, 2 s measured; the differences of q_s and
-    U_mean between intervals of 1 ms and 0.5 ms are below 3 combined standard errors
-    (batch means of the 0.02 s records), i.e. not significant."""
+def test_halving_the_coupling_interval_is_equivalent_within_stated_bounds(tmp_path):
+    """Same 50 grains (fixed count), same bed and seed, 2 s measured, coupling intervals of
+    1 ms and 0.5 ms. Equivalence test (two one-sided tests at 95 %) on the paired 0.02 s
+    records (same times in both runs; pairing removes the drift the two runs share while
+    the flow adjusts to the grains, see ``equivalence``), with the bounds:
+
+    - q_s: 5 % of q_s, half of the spin-up controller's tolerance (supply.tolerance = 10 %),
+      so that the coupling interval cannot use up more than half of the accuracy to which
+      the transport is set;
+    - U_mean: 10 % of the grains' effect on the depth-mean velocity, U_clear - U_mean.
+
+    Measured (seed 11): q_s +2.0 % (SE 0.39 %), U_mean -0.26 % (SE 0.10 %, 1.1 % of the grains'
+    effect): both equivalent; the SE are well below the bounds, so the test has the power to
+    fail (a 6 % change of q_s fails it)."""
     s1, q1, U1 = _fixed_count_run(tmp_path, 1.0e-3)
     s2, q2, U2 = _fixed_count_run(tmp_path, 0.5e-3)
     assert s1["n_mobile"] == s2["n_mobile"] == 50
-    q_err = math.hypot(_batch_error(q1), _batch_error(q2))
-    U_err = math.hypot(_batch_error(U1), _batch_error(U2))
-    assert abs(q1.mean() - q2.mean()) < 3 * q_err, (q1.mean(), q2.mean(), q_err)
-    assert abs(U1.mean() - U2.mean()) < 3 * U_err + 1e-3 * U1.mean(), (U1.mean(), U2.mean(), U_err)
-    # the test can tell a real difference: the sampling errors are a few per cent at most
-    assert q_err < 0.1 * q1.mean() and U_err < 0.02 * U1.mean()
+    assert q1.size == q2.size >= 90
+    q_bound = 0.5 * Case().supply.tolerance * q1.mean()
+    U_bound = 0.1 * (s1["U_mean_clear_water"] - U1.mean())
+    assert U_bound > 0.005 * U1.mean()  # the grains slow the flow by more than 5 %
+    q_ok, q_diff, q_se = equivalence(q1, q2, q_bound)
+    U_ok, U_diff, U_se = equivalence(U1, U2, U_bound)
+    assert q_se < q_bound / 3 and U_se < U_bound / 3, (q_se, q_bound, U_se, U_bound)
+    assert q_ok, f"q_s differs by {q_diff:.3g} (SE {q_se:.3g}), bound {q_bound:.3g}"
+    assert U_ok, f"U_mean differs by {U_diff:.3g} (SE {U_se:.3g}), bound {U_bound:.3g}"
