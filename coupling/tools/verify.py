@@ -264,7 +264,11 @@ def check_fluctuations() -> list[dict]:
         k, eps, nu_t = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0]), float(nu_t_cells[j, 0])
         ids = np.arange(1, n + 1) + i * n
         u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, float(dUdy[j, 0])), 1e-3)
-        # expected, from the formulas
+        # expected, from the formulas; the central difference is the exact derivative of the
+        # parabola through the three centres only on a uniform grid (that of case S1, ny = 32,
+        # stretching 1); on a stretched grid it would differ by O(dy) from what the coupler uses
+        if not math.isclose(grid.dy[j - 1], grid.dy[j + 1], rel_tol=1e-9):
+            raise ValueError("the fluctuation check needs a uniform grid around its heights")
         shear = (U_c[j + 1, 0] - U_c[j - 1, 0]) / (y[j + 1] - y[j - 1])
         stress_expected = nu_t * shear
         su_expected, sv_expected = c_u * math.sqrt(k), c_v * math.sqrt(k)
