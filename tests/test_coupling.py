@@ -16,7 +16,7 @@ import pytest
 from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
 from coupling.coupler.overlap import GIL_SWITCH_INTERVAL
-from coupling.engine.bed import MOBILE_TYPE
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools import verify
 
@@ -37,18 +37,31 @@ def test_action_equals_reaction_in_every_interval(tmp_path):
 
 
 def test_terminal_settling_velocity_within_one_percent(tmp_path):
-    """One grain released in still water through LIGGGHTS and the coupler; the expected value
-    is computed here from the force balance with the reference drag law (about 0.51 m/s)."""
-    from coupling.kernels.drag import terminal_velocity
+    """One grain released in still water through LIGGGHTS and the coupler (``verify``'s check).
 
+    Expected value solved here from the drag law of DESIGN 4.1 written out, not from
+    ``coupling.kernels.drag``: weight less buoyancy = drag,
+    (s - 1) rho (pi/6) d^3 g = 1/2 rho (0.4 + 24 nu/(w d)) (pi/4) d^2 w^2, solved for w by
+    bisection. The 1 % tolerance is the requirement of the check (the grain has fallen 0.6 s,
+    some 6 response times w/g' of the implicit drag, so it is at terminal speed to far better
+    than that)."""
     check = verify.check_settling_velocity(tmp_path)
     case = verify.settling_case()
     p, f = case.particles, case.flow
-    expected = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity,
-                                 f.gravity * math.sqrt(1 - f.slope ** 2))
+    d, s, nu = p.diameter, p.density / f.density, f.viscosity
+    g = f.gravity * math.sqrt(1 - f.slope ** 2)
+
+    def excess_drag(w):  # drag minus submerged weight, per unit (pi/8) rho d^2
+        return (0.4 + 24.0 * nu / (w * d)) * w * w - 4.0 / 3.0 * (s - 1.0) * g * d
+
+    lo, hi = 1e-6, 10.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess_drag(mid) < 0 else (lo, mid)
+    expected = 0.5 * (lo + hi)
+    assert expected == pytest.approx(0.50550, abs=1e-5)  # the hand value of verify's docstring
     assert check["expected"] == pytest.approx(expected, rel=1e-12)
-    assert 0.45 < expected < 0.55
-    assert check["measured"] == pytest.approx(expected, rel=0.01)
+    assert check["measured"] == pytest.approx(expected, rel=0.01), check
 
 
 def _flying_grains(c: Coupler, n: int):
@@ -124,20 +137,45 @@ def test_overlapping_fluid_and_dem_changes_nothing(tmp_path):
     assert not any(name.startswith("bedload-fluid") for name in seen_overlap[-1][1])
 
 
-def test_one_way_log_law_flow_is_not_changed_by_the_grains(tmp_path):
-    case = small_case(coupling={"flow": "log_law"})
+def test_one_way_log_law_flow_reaches_the_grains_at_their_heights(tmp_path):
+    """One-way coupling to the imposed log law (``coupling.flow = "log_law"``, no fluctuations):
+    in every interval each grain sees U(y) = (u*/kappa) ln(30 y/k_s), u* = sqrt(g h i_b), at
+    its own height above the bed level, up to the error of linear interpolation between cell
+    centres (the flow lives at the centres): for ln y between centres y_j < y_j+1 that error
+    is at most (u*/kappa) (y_j+1 - y_j)^2 / (8 y_j^2), the maximum of |U''| dy^2/8. (Replaces
+    a test that the imposed flow stays unchanged, which holds by construction: the imposed
+    flow's ``advance`` only moves its clock.) The heights are measured here from the engine's
+    atom positions: y = y_DEM - (crest - 0.25 d), the crest the mean top of the frozen bed
+    grains (DESIGN 4.3). The grains are carried by the flow and lag it."""
+    case = small_case(coupling={"flow": "log_law"}, dispersion={"enabled": False})
+    f, d = case.flow, case.particles.diameter
+    u_star = math.sqrt(f.gravity * f.depth * f.slope)
     with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
-        U0 = c.flow.state.U.copy()
+        yc = c.grid.y_centres
+        bed = lmp.atom_array("type") == BED_TYPE
+        bed_level = float(np.mean(lmp.atom_array("x")[bed, 1] + 0.5 * d)) - case.bed.crest_offset * d
         _flying_grains(c, 60)
-        for _ in range(100):
+        worst, checked, grain_u, seen_u = -math.inf, 0, [], []
+        for i in range(100):
+            mobile = lmp.atom_array("type") == MOBILE_TYPE
+            height = dict(zip(lmp.atom_array("id")[mobile].tolist(), lmp.atom_array("x")[mobile, 1] - bed_level))
             c.step()
-        assert np.array_equal(c.flow.state.U, U0)
-        # the imposed flow is the rough-wall log law with u* = sqrt(g h i_b)
-        y = c.grid.y_centres
-        u_star = case.shear_velocity
-        expected = u_star / 0.41 * np.log(30 * y / case.roughness)
-        assert c.flow.state.U[:, 0] == pytest.approx(expected, rel=1e-12)
-        assert np.mean(c.sample.u) > 0.05  # the grains are carried by it
+            s = c.sample
+            y = np.array([height[i] for i in s.ids.tolist()])
+            expected = np.where(y > case.roughness / 30, u_star / 0.41 * np.log(30 * np.maximum(y, 1e-12) / case.roughness),
+                                0.0)
+            j = np.clip(np.searchsorted(yc, y) - 1, 0, yc.size - 2)
+            between = (y > yc[0]) & (y < yc[-1])
+            bound = np.where(between, u_star / 0.41 * (yc[j + 1] - yc[j]) ** 2 / (8 * yc[j] ** 2), 0.0) + 1e-12
+            assert np.all(y < yc[-1])  # no grain above the last centre, where U is held constant
+            worst = max(worst, float(np.max(np.abs(s.fluid_u - expected) / bound)))
+            checked += y.size
+            if i >= 50:
+                grain_u.append(s.u.mean())
+                seen_u.append(s.fluid_u.mean())
+    assert checked == 6000
+    assert worst <= 1.0, worst
+    assert 0.05 < np.mean(grain_u) < np.mean(seen_u)
 
 
 def test_erodible_bed_under_log_law_flow(tmp_path):

@@ -9,15 +9,18 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   ratio of normal velocities after/before is the configured e (Hertz damping from e).
 - ``settling_velocity``: one grain (d = 5 mm, sigma/rho = 2.6) released in still water,
   through LIGGGHTS and the coupler; expected from the force balance with the
-  reference drag law (``coupling.kernels.drag.terminal_velocity``).
+  reference drag law C_D = 0.4 + 24/Re written out here (a quadratic in w,
+  `settling_velocity_from_force_balance`), not from ``coupling.kernels.drag``.
 - ``momentum_exchange``: grains in flight under the two-way k-epsilon flow; over every
   interval the change of the grains' momentum measured in LIGGGHTS, less gravity, equals
   the impulse the fluid lost.
 - ``volume_projection``: the projection of the grain volumes (grains straddling cells,
   the periodic seam and the bed) conserves the total.
-- ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v``: 200 000
-  sampled fluctuations at y = 0.2 h of the clear-water k-epsilon solution against
-  -<uv> = nu_t dU/dy, sigma_u = 1.052 sqrt(k), sigma_v = 0.581 sqrt(k).
+- ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v`` (one result each
+  at y = 0.1, 0.3, 0.5, 0.7 and 0.9 h, named ``fluctuation_stress@0.1h`` and so on):
+  200 000 sampled fluctuations per height in the clear-water k-epsilon solution against
+  -<u'v'> = nu_t dU/dy, sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k) with the case's c_u,
+  c_v, within 4 standard errors of the sample statistics.
 - ``clear_water_log_law``: the steady clear-water depth-mean velocity of case S1 against
   (u*/kappa)(ln(30 h/k_s) - 1).
 """
@@ -107,9 +110,40 @@ def settling_case(depth: float = 0.6) -> Case:
         dispersion={"enabled": False}, supply={"q_s": 0.0})
 
 
+def settling_velocity_from_force_balance(diameter: float, density_ratio: float, viscosity: float,
+                                         gravity: float, c_d_infinity: float = 0.4) -> float:
+    """Still-water terminal velocity w of a sphere under the reference drag law, solved here
+    from the law written out (independently of ``coupling.kernels.drag``) [m/s].
+
+    Weight less buoyancy equals drag, with C_D = C_Dinf + 24/Re, Re = w d/nu (DESIGN 4.1)::
+
+        (sigma - rho) (pi/6) d^3 g = 1/2 rho C_D (pi/4) d^2 w^2
+        <=>  C_Dinf w^2 + (24 nu/d) w - (4/3) (sigma/rho - 1) g d = 0,
+
+    a quadratic in w with one positive root. For the flume beads (d = 5 mm, sigma/rho = 2.6,
+    nu = 1e-6 m2/s, g = 9.81 m/s2): b = 4.8e-3 m/s, c = 0.10464 m2/s2,
+    w = (-b + sqrt(b^2 + 4 * 0.4 * c)) / 0.8 = 0.50550 m/s.
+
+    Parameters
+    ----------
+    diameter : float
+        d [m].
+    density_ratio : float
+        sigma/rho [-].
+    viscosity : float
+        nu [m^2/s].
+    gravity : float
+        Bed-normal gravity [m/s^2].
+    c_d_infinity : float
+        C_Dinf [-].
+    """
+    b = 24.0 * viscosity / diameter
+    c = 4.0 / 3.0 * (density_ratio - 1.0) * gravity * diameter
+    return (-b + math.sqrt(b * b + 4.0 * c_d_infinity * c)) / (2.0 * c_d_infinity)
+
+
 def check_settling_velocity(workdir: Path) -> dict:
     from coupling.coupler.coupler import Coupler
-    from coupling.kernels.drag import terminal_velocity
 
     case = settling_case()
     with Liggghts(workdir / "settling.log") as lmp, Coupler(case, lmp) as c:
@@ -127,9 +161,10 @@ def check_settling_velocity(workdir: Path) -> dict:
         height = float(c.sample.y[0])
     p, f = case.particles, case.flow
     g_normal = f.gravity * math.sqrt(1.0 - f.slope ** 2)
-    expected = terminal_velocity(p.diameter, p.density / f.density, f.density, f.viscosity, g_normal)
+    expected = settling_velocity_from_force_balance(p.diameter, p.density / f.density, f.viscosity, g_normal)
     return _result("settling_velocity", measured, expected, 0.01, abs(measured - expected) <= 0.01 * expected,
-                   f"mean relative fall speed over 0.6-0.7 s after release, grain at y = {height:.3f} m")
+                   f"mean relative fall speed over 0.6-0.7 s after release, grain at y = {height:.3f} m; "
+                   "expected: the force balance with C_D = 0.4 + 24/Re solved as a quadratic")
 
 
 def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
@@ -188,32 +223,67 @@ def _clear_water(case: Case):
     return flow
 
 
+FLUCTUATION_HEIGHTS = (0.1, 0.3, 0.5, 0.7, 0.9)  # y/h, nearest cell centres
+FLUCTUATION_SAMPLES = 200_000  # independent grains per height
+FLUCTUATION_STANDARD_ERRORS = 4.0  # tolerance of each statistic, in its standard errors
+
+
 def check_fluctuations() -> list[dict]:
+    """Sampled fluctuation statistics at several heights against the formulas of DESIGN 4.2
+    with the case's own coefficients: sigma_u = c_u sqrt(k), sigma_v = c_v sqrt(k),
+    -<u'v'> = nu_t dU/dy, with k, nu_t at the cell centre and dU/dy the central difference of
+    the centre velocities written out here.
+
+    At each height ``FLUCTUATION_SAMPLES`` grains draw once (independent Gaussians). For
+    Gaussian u', v' the relative standard error of a sampled standard deviation is
+    1/sqrt(2N), that of <u'v'> is sqrt(1 + gamma^2)/(gamma sqrt(N)) with gamma the expected
+    correlation; each statistic must lie within ``FLUCTUATION_STANDARD_ERRORS`` of them
+    (relative tolerance 0.6 % for the intensities, 2 % to 4 % for the stress)."""
     from cfd.diagnostics import cell_velocity, centre_velocity_gradient
 
     from coupling.kernels.dispersion import EddyDispersion
 
     case = Case()
+    c_u, c_v = case.dispersion.c_u, case.dispersion.c_v
     flow = _clear_water(case)
     grid = flow.grid
+    y = grid.y_centres
     U_c = cell_velocity(flow.state.U, flow.state.V)[0]
-    dUdy = centre_velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), 0.41)
-    j = int(np.argmin(np.abs(grid.y_centres - 0.2 * case.flow.depth)))
-    k, eps = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0])
-    nu_t, g = float(flow.eddy_viscosity()[j, 0]), float(dUdy[j, 0])
-    n = 200_000
-    disp = EddyDispersion(12345)
-    ids = np.arange(1, n + 1)
-    u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, g), 1e-3)
-    stress, su, sv = float(np.mean(u * v)), float(np.std(u)), float(np.std(v))
-    return [
-        _result("fluctuation_stress", stress, -nu_t * g, 0.02, abs(stress + nu_t * g) <= 0.02 * nu_t * g,
-                "sampled <u'v'> against -nu_t dU/dy at y = 0.2 h, 200 000 samples"),
-        _result("fluctuation_sigma_u", su, 1.052 * math.sqrt(k), 0.02, abs(su / (1.052 * math.sqrt(k)) - 1) <= 0.02,
-                "sampled sigma_u against 1.052 sqrt(k)"),
-        _result("fluctuation_sigma_v", sv, 0.581 * math.sqrt(k), 0.02, abs(sv / (0.581 * math.sqrt(k)) - 1) <= 0.02,
-                "sampled sigma_v against 0.581 sqrt(k)"),
-    ]
+    # what the coupler hands to the sampler
+    dUdy = centre_velocity_gradient(grid, U_c, flow.wall_shear_velocity(U_c[0]), flow.config.constants.kappa)
+    nu_t_cells = flow.eddy_viscosity()
+    n = FLUCTUATION_SAMPLES
+    disp = EddyDispersion(12345, case.dispersion)
+    out: list[dict] = []
+    for i, fraction in enumerate(FLUCTUATION_HEIGHTS):
+        j = int(np.argmin(np.abs(y - fraction * case.flow.depth)))
+        if not 0 < j < grid.ny - 1:
+            raise ValueError(f"height {fraction} h is not an interior cell centre")
+        k, eps, nu_t = float(flow.state.k[j, 0]), float(flow.state.eps[j, 0]), float(nu_t_cells[j, 0])
+        ids = np.arange(1, n + 1) + i * n
+        u, v = disp.sample(ids, np.full(n, k), np.full(n, eps), np.full(n, nu_t), np.full(n, float(dUdy[j, 0])), 1e-3)
+        # expected, from the formulas; the central difference is the exact derivative of the
+        # parabola through the three centres only on a uniform grid (that of case S1, ny = 32,
+        # stretching 1); on a stretched grid it would differ by O(dy) from what the coupler uses
+        if not math.isclose(grid.dy[j - 1], grid.dy[j + 1], rel_tol=1e-9):
+            raise ValueError("the fluctuation check needs a uniform grid around its heights")
+        shear = (U_c[j + 1, 0] - U_c[j - 1, 0]) / (y[j + 1] - y[j - 1])
+        stress_expected = nu_t * shear
+        su_expected, sv_expected = c_u * math.sqrt(k), c_v * math.sqrt(k)
+        gamma = stress_expected / (su_expected * sv_expected)
+        if not gamma > 0.0:
+            raise ValueError(f"no positive shear stress at {fraction} h: choose another height")
+        tol_sigma = FLUCTUATION_STANDARD_ERRORS / math.sqrt(2 * n)
+        tol_stress = FLUCTUATION_STANDARD_ERRORS * math.sqrt(1 + gamma * gamma) / (gamma * math.sqrt(n))
+        stress, su, sv = -float(np.mean(u * v)), float(np.std(u)), float(np.std(v))
+        where = f"y = {y[j] / case.flow.depth:.3f} h, {n} samples, tolerance {FLUCTUATION_STANDARD_ERRORS:g} SE"
+        for name, measured, expected, tol, formula in (
+                ("stress", stress, stress_expected, tol_stress, "-<u'v'> against nu_t dU/dy"),
+                ("sigma_u", su, su_expected, tol_sigma, f"sigma_u against c_u sqrt(k), c_u = {c_u}"),
+                ("sigma_v", sv, sv_expected, tol_sigma, f"sigma_v against c_v sqrt(k), c_v = {c_v}")):
+            out.append(_result(f"fluctuation_{name}@{fraction:.1f}h", measured, expected, tol,
+                               abs(measured / expected - 1) <= tol, f"sampled {formula} at {where}"))
+    return out
 
 
 def check_clear_water_log_law() -> dict:
@@ -259,9 +329,9 @@ def run_checks(only: list[str] | None = None) -> list[dict]:
 
 
 def format_checks(checks: list[dict]) -> str:
-    lines = [f"{'check':<22}{'measured':>14}{'expected':>14}{'tolerance':>11}  result"]
+    lines = [f"{'check':<26}{'measured':>14}{'expected':>14}{'tolerance':>11}  result"]
     for c in checks:
-        lines.append(f"{c['name']:<22}{c['measured']:>14.6g}{c['expected']:>14.6g}{c['tolerance']:>11.1e}  "
+        lines.append(f"{c['name']:<26}{c['measured']:>14.6g}{c['expected']:>14.6g}{c['tolerance']:>11.1e}  "
                      f"{'pass' if c['passed'] else 'FAIL'}")
     passed = sum(c["passed"] for c in checks)
     lines.append(f"{passed} passed, {len(checks) - passed} failed")
