@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config.case import SECTIONS, Case, ConfigError, case_from_dict, load_case
+from coupling.config.case import Case, ConfigError, case_from_dict, load_case
 from coupling.driver.guards import hertz_contact_time, preflight, rayleigh_time, response_time
 
 BASE = {
