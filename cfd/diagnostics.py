@@ -92,40 +92,86 @@ def bed_shear_velocity(grid: Grid, U: np.ndarray, config: FlowConfig) -> np.ndar
 
 
 def depth_mean_velocity(grid: Grid, U: np.ndarray, config: FlowConfig | None = None) -> float:
-    """Depth- and x-averaged velocity U_m over the fluid domain [m/s].
+    """Depth- and x-averaged velocity U_m of the water column above the bed level y = 0 [m/s].
 
-    Midpoint rule over the cells. With ``config`` of a rough-wall bed, the
-    first cell [0, 2 y_1] contributes the integral of the wall function's log
-    law U = (u*/kappa) ln(30 y/k_s) instead of U_1 times its height: the wall
-    function defines U there, and the log-law mean (u*/kappa)(ln(30 h/k_s) - 1)
-    integrates the same law from y = 0 (the midpoint value U_1 exceeds the
-    cell mean by (u*/kappa)(1 - ln 2)).
+    The one depth mean of the program: the run summary, ``bedload verify`` and the report
+    all call it. Midpoint rule over the cells whose centre lies above y = 0 (on an erodible
+    bed the fluid domain reaches below the bed level into the deposit; those cells are not
+    part of the water column), divided by the height of those cells. With ``config`` of a
+    rough-wall bed, the first cell [0, d_1] contributes the integral of the wall function's
+    log law U = (u*/kappa) ln(30 y/k_s), d_1 U_m(d_1) with :func:`log_law_depth_mean`
+    = (u*/kappa) d_1 (ln(30 d_1/k_s) - 1), instead of U_1 d_1: the wall function defines U
+    there, and the log-law mean (u*/kappa)(ln(30 h/k_s) - 1) integrates the same law from
+    y = 0 (on a uniform grid the midpoint value U_1 exceeds the cell mean by
+    (u*/kappa)(1 - ln 2)). u* is the x-mean of the wall function's shear velocity.
+
+    Parameters
+    ----------
+    grid : Grid
+    U : numpy.ndarray
+        Streamwise velocity (ny, nx) [m/s]: staggered or cell-centred (their x-means agree),
+        or an x-mean profile as one column (ny, 1).
+    config : FlowConfig, optional
+        The flow's settings; without it, the plain midpoint rule.
     """
+    above = grid.y_centres > 0.0
     column = x_average(U) * grid.dy
     if config is not None and config.bed is BedCondition.ROUGH_WALL:
         u_star = x_average(bed_shear_velocity(grid, U, config)[None, :])[0]
         d1 = grid.dy[0]
-        column[0] = u_star / config.constants.kappa * d1 * (np.log(30.0 * d1 / config.roughness) - 1.0)
-    return float(np.sum(column) / (grid.depth - grid.y_bottom))
+        column[0] = d1 * log_law_depth_mean(u_star, d1, config.roughness, config.constants.kappa)
+    return float(np.sum(column[above]) / np.sum(grid.dy[above]))
+
+
+def kappa_diagnostic_profile(y, reynolds_stress, nu_t, u_star: float, kappa: float = 0.41) -> np.ndarray:
+    """Kappa diagnostic of the reference study D = (kappa d/u*)(-<uv>/nu_t)(y/d) (DESIGN section 7).
+
+    The grain size cancels: D = kappa y (-<uv>/nu_t)/u*. Since -<uv>/nu_t = dU/dy,
+    D = kappa/kappa_local (see the module docstring): 1 on a log layer of slope 1/kappa,
+    0.41/0.3 = 1.37 on one of slope 1/0.3.
+
+    Parameters
+    ----------
+    y : array_like
+        Height above the bed level y = 0 [m].
+    reynolds_stress : array_like
+        -<uv> [m2/s2] (positive in a boundary layer).
+    nu_t : array_like
+        Eddy viscosity [m2/s]; where it is not positive D is NaN (undefined, not infinite).
+    u_star : float
+        Shear velocity [m/s].
+    kappa : float
+        Von Karman constant that maps to D = 1.
+    """
+    y = np.asarray(y, dtype=float)
+    rs = np.asarray(reynolds_stress, dtype=float)
+    nu_t = np.asarray(nu_t, dtype=float)
+    positive = nu_t > 0.0
+    shear = np.where(positive, rs / np.where(positive, nu_t, 1.0), np.nan)
+    return kappa * y * shear / u_star
 
 
 def kappa_diagnostic(grid: Grid, U: np.ndarray, u_star: float, kappa: float = 0.41) -> np.ndarray:
-    """D = (kappa d/u*)(-<uv>/nu_t)(y/d) = kappa y (dU/dy)/u* on the interior y-faces, shape (ny - 1, nx).
+    """:func:`kappa_diagnostic_profile` of a flow state on the interior y-faces, shape (ny - 1, nx).
 
-    Equals kappa/kappa_local; 1 on a log layer of slope 1/kappa (see the module docstring).
-    y is the height above the bed level y = 0.
+    On the faces the solver's -<uv>/nu_t is dU/dy itself (:func:`reynolds_stress` uses the
+    face eddy viscosity), so the stress per unit eddy viscosity passed on is the face
+    gradient. y is the height above the bed level y = 0.
     """
-    y = grid.y_faces[1:-1, None]
-    return kappa * y * face_velocity_gradient(grid, U) / u_star
+    dUdy = face_velocity_gradient(grid, U)
+    return kappa_diagnostic_profile(grid.y_faces[1:-1, None], dUdy, np.ones_like(dUdy), u_star, kappa)
 
 
-def log_law_velocity(y: np.ndarray, u_star: float, roughness: float, kappa: float = 0.41) -> np.ndarray:
-    """Rough-bed log law U = (u*/kappa) ln(30 y/k_s) [m/s]."""
-    return u_star / kappa * np.log(30.0 * np.asarray(y) / roughness)
+def log_law_velocity(y, u_star: float, roughness: float, kappa: float = 0.41) -> np.ndarray:
+    """Rough-bed log law U = (u*/kappa) ln(30 y/k_s) [m/s] at heights ``y`` above the bed level [m]."""
+    return u_star / kappa * np.log(30.0 * np.asarray(y, dtype=float) / roughness)
 
 
-def log_law_depth_mean(u_star: float, depth: float, roughness: float, kappa: float = 0.41) -> float:
-    """Depth mean of the rough-bed log law U_m = (u*/kappa)(ln(30 h/k_s) - 1) [m/s]."""
+def log_law_depth_mean(u_star, depth, roughness: float, kappa: float = 0.41):
+    """Mean of the rough-bed log law over 0 <= y <= h, U_m = (u*/kappa)(ln(30 h/k_s) - 1) [m/s].
+
+    ``depth`` h [m] (the whole depth, or the height of the wall cell); ``u_star`` [m/s].
+    """
     return u_star / kappa * (np.log(30.0 * depth / roughness) - 1.0)
 
 

@@ -35,7 +35,7 @@ from cfd.config import BedCondition, FlowConfig, KEpsilonConstants, flow_conditi
 from cfd.grid import Grid
 
 from coupling.config.packing import deposit_grains, deposit_thickness, monolayer_grains, poured_bed_grains
-
+from coupling.config.sediment import shields_number
 from coupling.config.settings import (FLOW_MODES, BedConfig, BedKind, FlowKind, ConfigError, DemConfig, DispersionConfig, DomainConfig, ParticleConfig, check,
                      check_types)
 
@@ -322,8 +322,8 @@ class Case:
     @property
     def shields(self) -> float:
         """Shields number of the clear-water bed shear, u*^2 / ((sigma/rho - 1) g d)."""
-        s = self.particles.density / self.flow.density
-        return self.shear_velocity ** 2 / ((s - 1.0) * self.flow.gravity * self.particles.diameter)
+        return shields_number(self.shear_velocity, self.particles.density / self.flow.density,
+                              self.flow.gravity, self.particles.diameter)
 
     def flow_config(self, bed: BedCondition | None = None) -> FlowConfig:
         """The fluid's settings; the bed condition follows the bed kind unless given."""

@@ -34,9 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cfd.diagnostics import cell_velocity
+from cfd.diagnostics import cell_velocity, depth_mean_velocity
 
 from coupling.config.case import Case, case_from_dict
+from coupling.config.sediment import transport_number
 from coupling.config.settings import BedKind
 from coupling.coupler import Coupler
 from coupling.driver.checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
@@ -65,13 +66,6 @@ class PhaseRecorder:
     q_sum: float = 0.0
     q_n: int = 0
     records: list = field(default_factory=list)
-
-
-def depth_mean(grid, U_c: np.ndarray) -> float:
-    """Depth-mean velocity over the water column above the bed level y = 0 [m/s]."""
-    profile = U_c.mean(axis=1)
-    above = grid.y_centres > 0.0
-    return float(np.sum(profile[above] * grid.dy[above]) / np.sum(grid.dy[above]))
 
 
 class Run:
@@ -174,7 +168,7 @@ class Run:
                 c.grid, {"n_bed": bed.n_bed, "crest_level": bed.crest_level - c.dem.y_origin,
                          "packing": bed.packing, "coverage": bed.coverage, "y_origin": c.dem.y_origin,
                          "fluid_bottom": bed.fluid_bottom, "n_deposit": bed.n_deposit})
-        self.clear_U_mean = depth_mean(c.grid, c.fluid_fields()["U"])
+        self.clear_U_mean = depth_mean_velocity(c.grid, c.fluid_fields()["U"], c.flow_config)
         if fixed and (case.supply.q_s > 0.0 or case.supply.initial_grains):
             n0 = case.supply.initial_grains or initial_grain_count(
                 case.supply.q_s, case.domain.length_x * case.domain.width, case.particles.volume,
@@ -282,7 +276,7 @@ class Run:
                "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
                "reynolds_stress": reynolds.mean(axis=1), "C": c.sources.C.mean(axis=1),
                "F_x": c.sources.F_x.mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
-               "U_mean": depth_mean(c.grid, U_c), "u_star_bed": float(np.mean(u_star)), "q_s": q,
+               "U_mean": depth_mean_velocity(c.grid, U_c, c.flow_config), "u_star_bed": float(np.mean(u_star)), "q_s": q,
                "n_mobile": n_mobile}
         self.phase.records.append({k: row[k] for k in ("time", "phase", "U_mean", "u_star_bed", "q_s", "n_mobile")})
         self.file.append("profiles", row)
@@ -477,8 +471,6 @@ class Run:
         U_means = np.array([r["U_mean"] for r in records]) if records else np.array([self.clear_U_mean])
         u_bed = np.array([r["u_star_bed"] for r in records]) if records else np.array([np.nan])
         q_series = np.array([r["q_s"] for r in records]) if records else np.array([])
-        g, d = case.flow.gravity, case.particles.diameter
-        s_rel = case.particles.density / case.flow.density - 1.0
         return {
             "case": case.name,
             "model": case.particles.model,
@@ -497,7 +489,8 @@ class Run:
             "q_s": float(stats.get("q_s", 0.0)),
             "q_s_std": float(stats.get("q_s_std", 0.0)),
             "q_s_target": float(case.supply.q_s) if case.bed.kind is BedKind.FIXED else None,
-            "Phi": float(stats.get("q_s", 0.0) / math.sqrt(s_rel * g * d ** 3)),
+            "Phi": float(transport_number(stats.get("q_s", 0.0), case.particles.diameter,
+                                          case.particles.density / case.flow.density, case.flow.gravity)),
             "H_mean": _finite(stats.get("H_mean")),
             "H_max": _finite(stats.get("H_max")),
             "n_hops": int(stats.get("n_hops", 0)),
