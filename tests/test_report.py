@@ -14,7 +14,10 @@ import h5py
 import numpy as np
 import pytest
 
-from coupling.tools.report import FIGURES, kappa_diagnostic, load_run, log_law, make_report, read_observations
+from cfd.diagnostics import kappa_diagnostic_profile as kappa_diagnostic
+from cfd.diagnostics import log_law_velocity as log_law
+
+from coupling.tools.report import FIGURES, load_run, make_report, read_observations
 
 KAPPA = 0.41
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -1,0 +1,353 @@
+"""The report's figures: every figure puts all runs side by side, one colour per run, legend ``CASE model``.
+
+Each ``figure_*`` function takes the runs (:class:`coupling.tools.report.loading.RunResult`),
+their colours and the output directory, draws one PNG file there and returns its name.
+The reference lines come from :mod:`coupling.tools.report.laws` and :mod:`cfd.diagnostics`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cfd.diagnostics import kappa_diagnostic_profile, log_law_velocity
+
+from coupling.config.sediment import transport_number
+from coupling.tools.report.laws import (
+    BEDLOAD_LAWS,
+    KAPPA,
+    KAPPA_LOW,
+    clear_water_profile,
+    clear_water_reynolds_stress,
+    nezu_tke,
+    parabolic_eddy_viscosity,
+)
+from coupling.tools.report.loading import RunResult, _number
+
+FIGURES = (
+    "velocity_profile.png",
+    "reynolds_stress.png",
+    "eddy_viscosity.png",
+    "tke.png",
+    "kappa_diagnostic.png",
+    "particle_velocity.png",
+    "existence_pdf.png",
+    "collision_angles.png",
+    "saltation_height.png",
+    "concentration.png",
+    "transport_rate.png",
+)
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def run_colours(n: int) -> list:
+    """``n`` colours of matplotlib's default cycle, one per run."""
+    plt = _pyplot()
+    cycle = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
+    return [cycle[i % len(cycle)] for i in range(n)]
+
+
+def _save(fig, out: Path, name: str) -> str:
+    path = out / name
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return name
+
+
+def _profile_axes(xlabel: str, ylabel: str, title: str):
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.6))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _no_data(ax, text="no data in these runs"):
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", color="0.4")
+
+
+def run_for_case(runs: list[RunResult], case_name: str | None) -> RunResult | None:
+    """The first run of case ``case_name`` (None when there is none or no name)."""
+    if case_name:
+        for r in runs:
+            if r.name == case_name:
+                return r
+    return None
+
+
+def figure_velocity_profile(runs, colours, out: Path, observations: dict) -> str:
+    fig, ax = _profile_axes("U [m/s]", "y [m]", "Mean velocity (measured phase) and log laws")
+    ax.set_yscale("log")
+    drawn = False
+    laws = {}  # (u*, k_s, h) -> (colour of the first run with these log laws, lowest cell centre)
+    for r, c in zip(runs, colours):
+        U = r.profiles.get("U")
+        if U is None:
+            continue
+        above = (r.y > 0.0) & np.isfinite(U)
+        ax.plot(U[above], r.y[above], "o-", color=c, ms=3, lw=1.4, label=r.label)
+        clear = clear_water_profile(r)
+        if clear is not None:
+            ax.plot(clear["U"], clear["y"], "--", color=c, lw=0.9, alpha=0.8, label=f"{r.label}: clear water")
+        drawn = True
+        key = (r.u_star, r.roughness, r.depth)
+        colour, y_low = laws.get(key, (c, np.inf))
+        laws[key] = (colour, min(y_low, float(r.y[above].min())))
+    for (u_star, roughness, depth), (c, y_low) in laws.items():
+        c = c if len(laws) > 1 else "k"
+        y_line = np.geomspace(max(roughness / 30.0 * 1.05, y_low * 0.8), depth, 100)
+        ax.plot(log_law_velocity(y_line, u_star, roughness, KAPPA), y_line, "-", color=c, lw=0.8, alpha=0.8)
+        ax.plot(log_law_velocity(y_line, u_star, roughness, KAPPA_LOW), y_line, ":", color=c, lw=1.0, alpha=0.9)
+    for case_name, y, U in observations.get("profile", []):
+        match = run_for_case(runs, case_name)
+        colour = colours[runs.index(match)] if match else "k"
+        keep = y > 0
+        ax.plot(U[keep], y[keep], "s", mfc="none", color=colour, ms=5,
+                label=f"measured {case_name}" if case_name else "measured")
+        drawn = True
+    if not drawn:
+        _no_data(ax)
+    ax.plot([], [], "-", color="0.4", lw=0.8, label=f"log law κ = {KAPPA}")
+    ax.plot([], [], ":", color="0.4", lw=1.0, label=f"log law κ = {KAPPA_LOW}")
+    ax.set_xlim(left=0.0)
+    ax.legend(fontsize=8, loc="upper left")
+    return _save(fig, out, "velocity_profile.png")
+
+
+def _normalised_profile_figure(runs, colours, out, name, key, scale, xlabel, title, reference, reference_label):
+    fig, ax = _profile_axes(xlabel, "y/h", title)
+    drawn = False
+    for r, c in zip(runs, colours):
+        values = r.profiles.get(key)
+        if values is None:
+            continue
+        eta = r.y / r.depth
+        ax.plot(values / scale(r), eta, "o-", color=c, ms=3, lw=1.4, label=r.label)
+        drawn = True
+    if not drawn:
+        _no_data(ax)
+    eta = np.linspace(0.0, 1.0, 101)
+    ax.plot(reference(eta), eta, "k--", lw=1.0, label=reference_label)
+    ax.set_ylim(min(0.0, min((r.y.min() / r.depth for r in runs), default=0.0)), 1.0)
+    ax.set_xlim(left=0.0)
+    ax.legend(fontsize=8)
+    return _save(fig, out, name)
+
+
+def figure_reynolds_stress(runs, colours, out):
+    return _normalised_profile_figure(
+        runs, colours, out, "reynolds_stress.png", "reynolds_stress", lambda r: r.u_star ** 2,
+        "−⟨uv⟩/u*²", "Reynolds stress", clear_water_reynolds_stress, "1 − y/h (clear water)")
+
+
+def figure_eddy_viscosity(runs, colours, out):
+    return _normalised_profile_figure(
+        runs, colours, out, "eddy_viscosity.png", "nu_t", lambda r: r.u_star * r.depth,
+        "ν_t/(u* h)", "Eddy viscosity", parabolic_eddy_viscosity, f"κ (y/h)(1 − y/h), κ = {KAPPA}")
+
+
+def figure_tke(runs, colours, out):
+    return _normalised_profile_figure(
+        runs, colours, out, "tke.png", "k", lambda r: r.u_star ** 2,
+        "k/u*²", "Turbulent kinetic energy", nezu_tke, "Nezu 4.78 exp(−2y/h)")
+
+def figure_kappa_diagnostic(runs, colours, out):
+    fig, ax = _profile_axes("K = (0.41 y/u*)(−⟨uv⟩/ν_t)", "y/d", "κ diagnostic")
+    drawn = False
+    y_top = 1.0
+    for r, c in zip(runs, colours):
+        if "reynolds_stress" not in r.profiles or "nu_t" not in r.profiles:
+            continue
+        above = r.y > 0.0
+        K = kappa_diagnostic_profile(r.y[above], r.profiles["reynolds_stress"][above], r.profiles["nu_t"][above],
+                                     r.u_star, KAPPA)
+        ax.plot(K, r.y[above] / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
+        clear = clear_water_profile(r)
+        if clear is not None:
+            K_clear = kappa_diagnostic_profile(clear["y"], clear["reynolds_stress"], clear["nu_t"], r.u_star, KAPPA)
+            ax.plot(K_clear, clear["y"] / r.diameter, "--", color=c, lw=0.9, alpha=0.8,
+                    label=f"{r.label}: clear water")
+        y_top = max(y_top, r.depth / r.diameter)
+        drawn = True
+    if not drawn:
+        _no_data(ax)
+    ax.axvline(1.0, color="k", ls="--", lw=1.0, label=f"log layer κ = {KAPPA} (K = 1)")
+    ax.axvline(KAPPA / KAPPA_LOW, color="k", ls=":", lw=1.2,
+               label=f"log layer κ = {KAPPA_LOW} (K = {KAPPA / KAPPA_LOW:.2f})")
+    ax.set_xlim(0.0, 3.0)
+    ax.set_ylim(0.0, y_top)
+    ax.legend(fontsize=8)
+    return _save(fig, out, "kappa_diagnostic.png")
+
+
+def _statistics_profile_figure(runs, colours, out, name, key, transform, xlabel, title, y_key="y"):
+    fig, ax = _profile_axes(xlabel, "y/d", title)
+    drawn = False
+    for r, c in zip(runs, colours):
+        values = r.statistics.get(key)
+        y = r.statistics.get(y_key) if y_key in r.statistics else None
+        if values is None or y is None or len(values) != len(y):
+            continue
+        x = transform(r, values)
+        if x is None or not np.any(np.isfinite(x)):
+            continue
+        ax.plot(x, y / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
+        drawn = True
+    if drawn:
+        ax.legend(fontsize=8)
+    else:
+        _no_data(ax)
+    ax.set_xlim(left=0.0)
+    return _save(fig, out, name)
+
+
+def figure_particle_velocity(runs, colours, out):
+    def transform(r, u_p):
+        U_m = r.U_mean
+        return u_p / U_m if U_m else None
+    return _statistics_profile_figure(runs, colours, out, "particle_velocity.png", "u_p", transform,
+                                      "u_p/U_m", "Mean particle velocity")
+
+
+def figure_existence_pdf(runs, colours, out):
+    return _statistics_profile_figure(runs, colours, out, "existence_pdf.png", "existence_pdf",
+                                      lambda r, p: p * r.diameter, "p(y) d", "Existence probability density")
+
+
+def figure_concentration(runs, colours, out):
+    """Concentration from /statistics (on the grid's y_centres), else the measured mean of /profiles/C."""
+    fig, ax = _profile_axes("C (volume fraction)", "y/d", "Sediment concentration")
+    drawn = False
+    for r, c in zip(runs, colours):
+        C = r.statistics.get("concentration")
+        if C is None or len(C) != len(r.y):
+            C = r.profiles.get("C")
+        if C is None or not np.any(np.isfinite(C)):
+            continue
+        ax.plot(C, r.y / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
+        drawn = True
+    if drawn:
+        ax.legend(fontsize=8)
+    else:
+        _no_data(ax)
+    ax.set_xlim(left=0.0)
+    return _save(fig, out, "concentration.png")
+
+
+def figure_collision_angles(runs, colours, out):
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), sharey=True)
+    for ax, key, title in zip(axes, ("impact_pdf", "rebound_pdf"), ("Impact angle", "Rebound angle")):
+        drawn = False
+        for r, c in zip(runs, colours):
+            pdf, edges = r.statistics.get(key), r.statistics.get("angle_bins")
+            if pdf is None or edges is None or len(edges) != len(pdf) + 1 or not np.any(pdf > 0):
+                continue
+            ax.stairs(pdf, edges, color=c, lw=1.4, label=r.label)
+            drawn = True
+        if not drawn:
+            _no_data(ax, "no bed collisions recorded")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("angle [°]")
+        ax.set_xlim(0.0, 90.0)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("PDF [1/°]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    if not handles:
+        handles, labels = axes[1].get_legend_handles_labels()
+    if handles:
+        axes[1].legend(handles, labels, fontsize=8)
+    return _save(fig, out, "collision_angles.png")
+
+
+def figure_saltation_height(runs, colours, out):
+    fig, ax = _profile_axes("Shields number τ*", "H/d", "Saltation height per hop")
+    drawn = False
+    for r, c in zip(runs, colours):
+        H_mean, H_max = _number(r.summary_value("H_mean")), _number(r.summary_value("H_max"))
+        if H_mean is not None:
+            ax.plot(r.shields, H_mean / r.diameter, "o", color=c, ms=7, label=f"{r.label}: H_mean")
+            drawn = True
+        if H_max is not None:
+            ax.plot(r.shields, H_max / r.diameter, "^", color=c, ms=7, mfc="none", label=f"{r.label}: H_max")
+            drawn = True
+    if drawn:
+        ax.legend(fontsize=8)
+        ax.set_ylim(bottom=0.0)
+        ax.set_xlim(0.0, 1.25 * max(r.shields for r in runs))
+    else:
+        _no_data(ax, "no hops recorded")
+    return _save(fig, out, "saltation_height.png")
+
+
+def figure_transport_rate(runs, colours, out, observations: dict):
+    fig, ax = _profile_axes("Shields number τ*", "Φ = q_s / √((σ/ρ − 1) g d³)",
+                            "Transport rate and bed-load laws")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    taus = [r.shields for r in runs]
+    for _, tau, _, _ in observations.get("transport", []):
+        taus.extend(float(t) for t in tau if t > 0)
+    lo = min([0.03] + [0.7 * t for t in taus])
+    hi = max([0.3] + [1.5 * t for t in taus])
+    tau = np.geomspace(lo, hi, 300)
+    styles = (("k", "-"), ("0.45", "--"), ("darkgreen", "-."), ("purple", ":"), ("saddlebrown", (0, (6, 2))))
+    for (name, law), (colour, ls) in zip(BEDLOAD_LAWS.items(), styles):
+        phi = law(tau)
+        phi = np.where(phi > 0, phi, np.nan)
+        ax.plot(tau, phi, color=colour, ls=ls, lw=1.1, label=name)
+    phis = []
+    for r, c in zip(runs, colours):
+        phi = r.Phi
+        if phi is None or phi <= 0:
+            continue
+        erodible = r.bed == "erodible"
+        ax.plot(r.shields, phi, "o", color=c, ms=8, mfc=c if erodible else "none", mew=1.6,
+                label=f"{r.label} ({'erodible' if erodible else 'fixed, fed'})")
+        phis.append(phi)
+    for case_name, tau_obs, phi_obs, q_obs in observations.get("transport", []):
+        ref = run_for_case(runs, case_name) or runs[0]
+        if phi_obs is None or not np.any(np.isfinite(phi_obs)):
+            phi_obs = transport_number(q_obs, ref.diameter, ref.density_ratio, ref.gravity)
+        colour = colours[runs.index(ref)] if run_for_case(runs, case_name) else "k"
+        ax.plot(tau_obs, phi_obs, "s", color=colour, mfc="none", ms=6,
+                label=f"measured {case_name}" if case_name else "measured")
+        phis.extend(float(p) for p in np.atleast_1d(phi_obs) if np.isfinite(p) and p > 0)
+    ax.set_xlim(lo, hi)
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticks([t for t in (0.03, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 5.0) if lo <= t <= hi])
+    top = max([BEDLOAD_LAWS["Wilson"](hi)] + [2.0 * p for p in phis])
+    bottom = min([1e-3] + [0.5 * p for p in phis])
+    ax.set_ylim(bottom, top)
+    ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, out, "transport_rate.png")
+
+
+
+def draw_all(runs: list[RunResult], colours: list, out: Path, observations: dict) -> list[str]:
+    """Draw every figure of :data:`FIGURES` into ``out``; returns their names in that order."""
+    return [
+        figure_velocity_profile(runs, colours, out, observations),
+        figure_reynolds_stress(runs, colours, out),
+        figure_eddy_viscosity(runs, colours, out),
+        figure_tke(runs, colours, out),
+        figure_kappa_diagnostic(runs, colours, out),
+        figure_particle_velocity(runs, colours, out),
+        figure_existence_pdf(runs, colours, out),
+        figure_collision_angles(runs, colours, out),
+        figure_saltation_height(runs, colours, out),
+        figure_concentration(runs, colours, out),
+        figure_transport_rate(runs, colours, out, observations),
+    ]

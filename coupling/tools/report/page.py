@@ -1,0 +1,197 @@
+"""The report's page: ``report.md``, ``report.html`` and ``report.json`` (DESIGN 8).
+
+:func:`make_report` loads the runs, draws every figure of :mod:`coupling.tools.report.figures`
+and writes the page: a table of the headline numbers of each run (``report.json`` holds the
+same table as data), one sentence per case run with both particle models, the figures with
+their captions, and how to read the kappa diagnostic.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from coupling.tools.report import figures as fig
+from coupling.tools.report.loading import RunResult, _number, label_runs, load_run, read_observations
+
+logger = logging.getLogger(__name__)
+
+CAPTIONS = {
+    "velocity_profile.png": "Mean streamwise velocity U over the measured phase against elevation y (log axis), "
+                            "with the log laws U = (u*/κ) ln(30 y/k_s) for κ = 0.41 (thin solid) and κ = 0.3 "
+                            "(dotted) in the colour of each run.",
+    "reynolds_stress.png": "Reynolds stress −⟨uv⟩/u*² against y/h with the clear-water line 1 − y/h.",
+    "eddy_viscosity.png": "Eddy viscosity ν_t/(u* h) against y/h with the parabolic profile κ (y/h)(1 − y/h), "
+                          "κ = 0.41.",
+    "tke.png": "Turbulent kinetic energy k/u*² against y/h with Nezu's law 4.78 exp(−2y/h).",
+    "kappa_diagnostic.png": "κ diagnostic K = (0.41 d/u*)(−⟨uv⟩/ν_t)(y/d) = (0.41 y/u*) dU/dy against y/d; "
+                            "K = 1 on a log layer with κ = 0.41 and K = 0.41/0.3 ≈ 1.37 on one with κ = 0.3; "
+                            "dashed: the clear-water k–ε solution of the same flow condition (fixed-bed runs).",
+    "particle_velocity.png": "Mean particle velocity u_p divided by the depth-mean fluid velocity U_m, "
+                             "against y/d.",
+    "existence_pdf.png": "Existence probability density of the grain elevation, p(y) d, against y/d.",
+    "collision_angles.png": "Probability density functions of the impact (left) and rebound (right) angles "
+                            "of bed collisions.",
+    "saltation_height.png": "Mean (filled circles) and maximum (open triangles) saltation height per hop, "
+                            "H/d, against the Shields number.",
+    "concentration.png": "x-averaged sediment volume concentration C against y/d.",
+    "transport_rate.png": "Dimensionless transport rate Φ against the Shields number with five bed-load laws; "
+                          "filled markers are erodible-bed runs, open markers fixed-bed runs whose transport "
+                          "is set by the sediment supply.",
+}
+
+KAPPA_READING = (
+    "The diagnostic K(y) = (κ_ref d/u*)(−⟨uv⟩/ν_t)(y/d) with κ_ref = 0.41 is the local shear dU/dy = "
+    "−⟨uv⟩/ν_t scaled by its log-law value u*/(κ_ref y). Where the velocity profile is a log layer of "
+    "slope 1/κ it is constant and equal to 0.41/κ: K = 1 on the vertical dashed line means a clear-water "
+    "log layer (κ = 0.41), K ≈ 1.37 on the dotted line a log layer with the reduced κ = 0.3 reported over "
+    "saltating grains. Departures from both lines near the bed mark the saltation layer, where the "
+    "grains take momentum from the flow; near the free surface K falls below 1 as the outer flow "
+    "departs from the log law."
+)
+
+TABLE_COLUMNS = (
+    ("case", "case"), ("model", "model"), ("bed", "bed"), ("shields", "Shields τ*"),
+    ("U_mean", "U_mean [m/s]"), ("q_s", "q_s [m²/s]"), ("q_s_target", "q_s target [m²/s]"),
+    ("H_mean", "H_mean [m]"), ("H_max", "H_max [m]"), ("grain_contacts", "grain contacts"),
+    ("steady_state", "steady state"),
+)
+
+
+def table_row(run: RunResult) -> dict:
+    """The headline numbers of a run as stored in its summary (None where absent or not finite)."""
+    row = {"run_dir": str(run.path), "label": run.label, "case": run.name, "model": run.model, "bed": run.bed,
+           "shields": run.shields, "U_mean": run.U_mean, "u_star": run.u_star, "q_s": run.q_s, "Phi": run.Phi}
+    for key in ("q_s_target", "H_mean", "H_max", "grain_contacts"):
+        row[key] = _number(run.summary_value(key))
+    steady = run.summary.get("steady_state")
+    row["steady_state"] = steady.get("steady") if isinstance(steady, dict) else steady
+    return row
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def model_comparisons(runs: list[RunResult]) -> list[str]:
+    """One sentence per case run with more than one particle model, comparing U_mean and q_s."""
+    sentences = []
+    by_case: dict[str, list[RunResult]] = {}
+    for r in runs:
+        by_case.setdefault(r.name, []).append(r)
+    for case_name, group in by_case.items():
+        models = {}
+        for r in group:
+            models.setdefault(r.model, r)
+        if len(models) < 2:
+            continue
+        # the saltation model (the reference study's baseline) first, then alphabetical
+        ordered = sorted(models.values(), key=lambda r: (r.model != "saltation", r.model))
+        base = ordered[0]
+        for other in ordered[1:]:
+            parts = []
+            for key, unit in (("U_mean", "m/s"), ("q_s", "m²/s")):
+                a, b = getattr(base, key), getattr(other, key)
+                if a is None or b is None:
+                    parts.append(f"{key} is not available for both models")
+                    continue
+                change = f" ({100.0 * (b - a) / a:+.1f} %)" if a else ""
+                parts.append(f"{key} is {_fmt(a)} {unit} with the {base.model} model and {_fmt(b)} {unit} "
+                             f"with the {other.model} model{change}")
+            sentences.append(f"In case {case_name}, {parts[0]}; {parts[1]}.")
+    return sentences
+
+
+def _markdown(runs, rows, figures, comparisons) -> str:
+    lines = ["# bedload report", "",
+             f"{len(runs)} run{'s' if len(runs) != 1 else ''}: " + ", ".join(f"{r.label} (`{r.path}`)" for r in runs)
+             + ".", "", "## Runs", ""]
+    lines.append("| " + " | ".join(title for _, title in TABLE_COLUMNS) + " |")
+    lines.append("|" + "---|" * len(TABLE_COLUMNS))
+    for row in rows:
+        lines.append("| " + " | ".join(_fmt(row[key]) for key, _ in TABLE_COLUMNS) + " |")
+    lines.append("")
+    if comparisons:
+        lines += ["## Saltation and collision models", ""] + [" ".join(comparisons), ""]
+    lines += ["## Figures", ""]
+    for name in figures:
+        lines += [f"![{name}]({name})", "", f"*{name}*: {CAPTIONS[name]}", ""]
+    lines += ["## Reading the κ diagnostic", "", KAPPA_READING, ""]
+    return "\n".join(lines)
+
+
+def _html(runs, rows, figures, comparisons) -> str:
+    esc = html.escape
+    head = "".join(f"<th>{esc(title)}</th>" for _, title in TABLE_COLUMNS)
+    body = "".join("<tr>" + "".join(f"<td>{esc(_fmt(row[key]))}</td>" for key, _ in TABLE_COLUMNS) + "</tr>"
+                   for row in rows)
+    parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>bedload report</title>",
+             "<style>body{font-family:sans-serif;max-width:60em;margin:auto}table{border-collapse:collapse}"
+             "td,th{border:1px solid #aaa;padding:2px 6px}img{max-width:100%}</style></head><body>",
+             "<h1>bedload report</h1>", f"<h2>Runs</h2><table><tr>{head}</tr>{body}</table>"]
+    if comparisons:
+        parts.append(f"<h2>Saltation and collision models</h2><p>{esc(' '.join(comparisons))}</p>")
+    parts.append("<h2>Figures</h2>")
+    for name in figures:
+        parts.append(f"<figure><img src='{esc(name)}' alt='{esc(name)}'><figcaption><i>{esc(name)}</i>: "
+                     f"{esc(CAPTIONS[name])}</figcaption></figure>")
+    parts.append(f"<h2>Reading the κ diagnostic</h2><p>{esc(KAPPA_READING)}</p></body></html>")
+    return "\n".join(parts)
+
+
+def make_report(run_dirs: list[Path], out: Path, observations: str | Path | None = None) -> str:
+    """Figures, ``report.md``, ``report.html`` and ``report.json`` for ``run_dirs``, written into ``out``.
+
+    Parameters
+    ----------
+    run_dirs : list of Path
+        Run directories (each with ``run.h5`` and, normally, ``summary.json``).
+    out : Path
+        Directory of the report (created if needed).
+    observations : str or Path, optional
+        CSV of measured velocity profiles and/or transport rates (module docstring).
+
+    Returns
+    -------
+    str
+        Path of ``report.md``.
+
+    Raises
+    ------
+    ValueError
+        No run directories, a directory without ``run.h5``, or a bad observations file.
+    """
+    if not run_dirs:
+        raise ValueError("no run directories given")
+    obs = read_observations(observations) if observations else {}
+    runs = [load_run(Path(d)) for d in run_dirs]
+    label_runs(runs)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    colours = fig.run_colours(len(runs))
+
+    figures = fig.draw_all(runs, colours, out, obs)
+
+    rows = [table_row(r) for r in runs]
+    comparisons = model_comparisons(runs)
+    (out / "report.json").write_text(json.dumps({"runs": rows, "figures": figures, "comparisons": comparisons,
+                                                 "observations": str(observations) if observations else None},
+                                                indent=2) + "\n", encoding="utf-8")
+    (out / "report.html").write_text(_html(runs, rows, figures, comparisons), encoding="utf-8")
+    page = out / "report.md"
+    page.write_text(_markdown(runs, rows, figures, comparisons), encoding="utf-8")
+    logger.info("report of %d runs written to %s", len(runs), page)
+    return str(page)
