@@ -6,6 +6,9 @@
   -<uv> + nu dU/dy = u*^2 (1 - y/h), u* = sqrt(g h i_b).
 - Rough-bed log law U/u* = (1/kappa) ln(30 y/k_s); depth mean
   U_m/u* = (1/kappa)(ln(30 h/k_s) - 1) (Nezu & Nakagawa 1993).
+- Depth-mean velocity of a flow (the one the run summary, ``bedload verify`` and the
+  report show): midpoint rule over the water column above the bed level y = 0, the
+  rough wall's first cell counted with the wall function's log law.
 - Kappa diagnostic of the reference study (DESIGN section 7):
   D = (kappa d/u*)(-<uv>/nu_t)(y/d). Since -<uv>/nu_t = dU/dy, the grain size
   d cancels and D = kappa y (dU/dy)/u* = kappa/kappa_local, kappa_local =

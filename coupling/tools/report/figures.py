@@ -23,7 +23,7 @@ from coupling.tools.report.laws import (
     nezu_tke,
     parabolic_eddy_viscosity,
 )
-from coupling.tools.report.loading import RunResult, _number
+from coupling.tools.report.loading import RunResult, finite_number
 
 FIGURES = (
     "velocity_profile.png",
@@ -274,7 +274,7 @@ def figure_saltation_height(runs, colours, out):
     fig, ax = _profile_axes("Shields number τ*", "H/d", "Saltation height per hop")
     drawn = False
     for r, c in zip(runs, colours):
-        H_mean, H_max = _number(r.summary_value("H_mean")), _number(r.summary_value("H_max"))
+        H_mean, H_max = finite_number(r.summary_value("H_mean")), finite_number(r.summary_value("H_max"))
         if H_mean is not None:
             ax.plot(r.shields, H_mean / r.diameter, "o", color=c, ms=7, label=f"{r.label}: H_mean")
             drawn = True

@@ -137,19 +137,19 @@ class RunResult:
     # headline numbers: the summary's, else the same definition applied here
     @property
     def u_star(self) -> float:
-        value = _number(self.summary.get("u_star"))
+        value = finite_number(self.summary.get("u_star"))
         return value if value is not None else float(self.config.shear_velocity)
 
     @property
     def shields(self) -> float:
-        value = _number(self.summary.get("shields"))
+        value = finite_number(self.summary.get("shields"))
         return value if value is not None else float(self.config.shields)
 
     @property
     def U_mean(self) -> float | None:
         """Depth-mean velocity [m/s]: the summary's, else :func:`cfd.diagnostics.depth_mean_velocity`
         of the measured-phase mean profile (None when there is none)."""
-        value = _number(self.summary.get("U_mean"))
+        value = finite_number(self.summary.get("U_mean"))
         if value is None:
             value = self.profile_depth_mean()
         return value
@@ -168,12 +168,12 @@ class RunResult:
 
     @property
     def q_s(self) -> float | None:
-        value = _number(self.summary.get("q_s"))
-        return value if value is not None else _number(self.statistics_attrs.get("q_s"))
+        value = finite_number(self.summary.get("q_s"))
+        return value if value is not None else finite_number(self.statistics_attrs.get("q_s"))
 
     @property
     def Phi(self) -> float | None:
-        value = _number(self.summary.get("Phi"))
+        value = finite_number(self.summary.get("Phi"))
         if value is None and self.q_s is not None:
             value = float(transport_number(self.q_s, self.diameter, self.density_ratio, self.gravity))
         return value
@@ -186,7 +186,7 @@ class RunResult:
         return value.item() if isinstance(value, np.generic) else value
 
 
-def _number(value) -> float | None:
+def finite_number(value) -> float | None:
     """A finite float, or None (for None, NaN, inf and non-numbers)."""
     if value is None or isinstance(value, bool):
         return None

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from coupling.tools.report import figures as fig
-from coupling.tools.report.loading import RunResult, _number, label_runs, load_run, read_observations
+from coupling.tools.report.loading import RunResult, finite_number, label_runs, load_run, read_observations
 
 logger = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ def table_row(run: RunResult) -> dict:
     row = {"run_dir": str(run.path), "label": run.label, "case": run.name, "model": run.model, "bed": run.bed,
            "shields": run.shields, "U_mean": run.U_mean, "u_star": run.u_star, "q_s": run.q_s, "Phi": run.Phi}
     for key in ("q_s_target", "H_mean", "H_max", "grain_contacts"):
-        row[key] = _number(run.summary_value(key))
+        row[key] = finite_number(run.summary_value(key))
     steady = run.summary.get("steady_state")
     row["steady_state"] = steady.get("steady") if isinstance(steady, dict) else steady
     return row
