@@ -73,7 +73,7 @@ def nielsen(tau):
 
 
 def wilson(tau):
-    """Phi = 12 tau*^1.5 (Wilson 1966, sheet flow)."""
+    """Phi = 12 tau*^1.5 (Wilson 1987, sheet flow)."""
     return 12.0 * np.asarray(tau, dtype=float) ** 1.5
 
 
