@@ -190,6 +190,15 @@ def figure_kappa_diagnostic(runs, colours, out):
     return _save(fig, out, "kappa_diagnostic.png")
 
 
+def _finish_profile(ax, drawn: bool) -> None:
+    """Legend when a run was drawn (else a 'no data' note); the quantity axis starts at 0."""
+    if drawn:
+        ax.legend(fontsize=8)
+    else:
+        _no_data(ax)
+    ax.set_xlim(left=0.0)
+
+
 def _statistics_profile_figure(runs, colours, out, name, key, transform, xlabel, title, y_key="y"):
     fig, ax = _profile_axes(xlabel, "y/d", title)
     drawn = False
@@ -203,11 +212,7 @@ def _statistics_profile_figure(runs, colours, out, name, key, transform, xlabel,
             continue
         ax.plot(x, y / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
         drawn = True
-    if drawn:
-        ax.legend(fontsize=8)
-    else:
-        _no_data(ax)
-    ax.set_xlim(left=0.0)
+    _finish_profile(ax, drawn)
     return _save(fig, out, name)
 
 
@@ -236,11 +241,7 @@ def figure_concentration(runs, colours, out):
             continue
         ax.plot(C, r.y / r.diameter, "o-", color=c, ms=3, lw=1.4, label=r.label)
         drawn = True
-    if drawn:
-        ax.legend(fontsize=8)
-    else:
-        _no_data(ax)
-    ax.set_xlim(left=0.0)
+    _finish_profile(ax, drawn)
     return _save(fig, out, "concentration.png")
 
 
