@@ -25,6 +25,7 @@ import copy
 import json
 import logging
 import math
+import os
 import shutil
 import signal
 import time as wallclock
@@ -111,10 +112,11 @@ class Run:
                 raise RunDirectoryExists(f"run directory {str(self.out)!r} exists; use --force to overwrite "
                                          "or --out to choose another")
             self.out.mkdir(parents=True, exist_ok=True)
-            for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log", "liggghts.log.screen"):
+            for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log"):
                 (self.out / stale).unlink(missing_ok=True)
-            for stale in self.out.glob("liggghts.log.[0-9]*"):
-                stale.unlink(missing_ok=True)
+            for pattern in ("liggghts.log.[0-9]*", "liggghts.screen.[0-9]*"):
+                for stale in self.out.glob(pattern):
+                    stale.unlink(missing_ok=True)
             shutil.rmtree(self.out / CHECKPOINT_DIR, ignore_errors=True)
         if comm is not None:
             comm.Barrier()
@@ -403,6 +405,14 @@ class Run:
             if pending:
                 raise StopRun(f"interrupted by {pending}")
         sim.add_callback(end_of_interval, IterationInterval(1), "end_of_interval")
+        fault = _engine_error_injection()
+        if fault is not None:
+            rank, at = fault
+
+            def inject(s):
+                if self.coupler.time >= at - 1e-12:
+                    raise_engine_error_on_rank(self.lmp, rank)
+            sim.add_callback(inject, IterationInterval(1), "test_engine_error")
         if bar is not None:
             def show(s):
                 bar.n = round(self.coupler.time, 6)
@@ -511,6 +521,51 @@ class Run:
             "seed": case.run.seed,
             "ranks": 1 if self.comm is None else self.comm.Get_size(),
         }
+
+
+ENGINE_ERROR_INJECTION = "BEDLOAD_TEST_ENGINE_ERROR"
+
+
+def _engine_error_injection() -> tuple[int, float] | None:
+    """``BEDLOAD_TEST_ENGINE_ERROR=RANK:TIME`` (tests only; an environment variable, which a
+    case file cannot set): at the first interval ending at or after TIME [s] of simulated
+    time, ``raise_engine_error_on_rank(lmp, RANK)``. Anything but an integer and a number
+    is ignored with a warning."""
+    value = os.environ.get(ENGINE_ERROR_INJECTION)
+    if not value:
+        return None
+    try:
+        rank, at = value.split(":")
+        return int(rank), float(at)
+    except ValueError:
+        log.warning("%s=%r ignored: expected RANK:TIME", ENGINE_ERROR_INJECTION, value)
+        return None
+
+
+def raise_engine_error_on_rank(lmp: Liggghts, rank: int) -> None:
+    """Make LIGGGHTS fail on ``rank`` alone, through its own error path (collective).
+
+    Every rank sends the same, well-formed commands: an atom-style variable ``1/(id - K)``,
+    with K the id of an atom that ``rank`` owns, written by a dump at a setup run. Each rank
+    evaluates it over its own atoms; only the owner of atom K divides by zero, and LIGGGHTS
+    stops that rank with ``Error::one`` ("ERROR on proc RANK: Divide by 0 in variable
+    formula"), which writes to the rank's screen alone and calls ``MPI_Abort``. This is the
+    kind of error the supervisor must report: one rank's data, not the commands, is at fault.
+    """
+    comm = lmp.comm
+    if comm is not None and not 0 <= rank < comm.Get_size():
+        log.warning("%s names rank %d of %d: no engine error raised", ENGINE_ERROR_INJECTION, rank, comm.Get_size())
+        return
+    ids = lmp.atom_array("id")
+    mine = int(ids[0]) if lmp.rank == rank and len(ids) else -1
+    target = mine if comm is None else comm.bcast(mine, root=rank)
+    if target < 0:
+        log.warning("no atom on rank %d: no engine error raised", rank)
+        return
+    log.warning("raising an engine error on rank %d (%s, tests only)", rank, ENGINE_ERROR_INJECTION)
+    lmp.command(f"variable bedload_fault atom 1.0/(id-{target})")
+    lmp.command("dump bedload_fault all custom 1 /dev/null id v_bedload_fault")
+    lmp.command("run 0 pre yes post no")
 
 
 def _keep_previous_log(path: Path) -> None:

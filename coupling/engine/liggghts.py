@@ -18,8 +18,14 @@ Errors
 ------
 A LIGGGHTS ERROR ends the process; the C API raises no exceptions. So every
 command is first written, flushed, to a journal file: when the process dies
-the supervising process can name the failing command, and the LIGGGHTS log
-file holds the ERROR line (see ``last_error``).
+the supervising process can name the failing command. An error raised on all
+ranks (``Error::all``) is written to the log file; one raised on a single rank
+(``Error::one``: written to that rank's screen only, then ``MPI_Abort``) would be
+lost, because LIGGGHTS gives ranks other than 0 no screen at all when ``-screen``
+is set and its own screen file is block-buffered. So every rank gets a screen file
+of its own, ``<log stem>.screen.<rank>``, opened here line-buffered and handed to
+the engine (``_Instance``): the ERROR line is on disk before ``MPI_Abort``
+(``last_error``, ``last_error_in``).
 """
 
 from __future__ import annotations
@@ -131,6 +137,34 @@ _ATOM_FIELDS: dict[str, tuple[type, int | None]] = {
     "image": (ctypes.c_int, None),
 }
 
+class _InstanceHead(ctypes.Structure):
+    """The leading data members of ``class LAMMPS`` (``/usr/include/liggghts/lammps.h`` of
+    LIGGGHTS 3.8, no virtual functions, so the handle points at ``memory``): fourteen
+    pointers, the communicator, then the ``infile``, ``screen`` and ``logfile`` streams.
+    ``world`` is declared as a pointer (Open MPI's ``MPI_Comm``); ``_verified_head``
+    checks the layout on the open instance before anything is written through it."""
+
+    _fields_ = [(name, ctypes.c_void_p) for name in (
+        "memory", "error", "universe", "input", "atom", "update", "neighbor", "comm", "domain",
+        "force", "modify", "group", "output", "timer", "world", "infile", "screen", "logfile")]
+
+
+_IOLBF = 1  # glibc's line-buffering mode for setvbuf
+
+
+def _libc() -> ctypes.CDLL:
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.fopen.argtypes = [ctypes.c_char_p, ctypes.c_char_p]
+    libc.fopen.restype = ctypes.c_void_p
+    libc.fclose.argtypes = [ctypes.c_void_p]
+    libc.fflush.argtypes = [ctypes.c_void_p]
+    libc.setvbuf.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_size_t]
+    libc.fileno.argtypes = [ctypes.c_void_p]
+    libc.rewind.argtypes = [ctypes.c_void_p]
+    libc.rewind.restype = None
+    return libc
+
+
 # Global quantities understood by lammps_extract_global of this version, and their C types.
 _GLOBAL_TYPES: dict[str, type] = {
     "dt": ctypes.c_double,
@@ -153,10 +187,9 @@ class Liggghts:
     ----------
     log_file : path
         Where LIGGGHTS writes its log (``-log``). ERROR lines of errors raised on all
-        ranks land here; ``rotate_logs`` keeps it short on long runs.
-    screen : bool
-        Also keep the screen output, in ``<log_file>.screen`` (rank 0); otherwise it
-        goes to /dev/null (``-screen none`` crashes LIGGGHTS 3.8).
+        ranks land here; ``rotate_logs`` keeps it short on long runs. Each rank's screen
+        output (with the ERROR line of an error raised on that rank alone) goes to
+        ``<log stem>.screen.<rank>`` beside it (``screen_file``), line-buffered.
     comm : mpi4py communicator, optional
         Run domain-decomposed on this communicator; ``None`` opens without MPI.
     journal : path, optional
@@ -167,16 +200,17 @@ class Liggghts:
     """
 
     def __init__(self, log_file: str | os.PathLike = "log.liggghts", comm=None,
-                 journal: str | os.PathLike | None = None, library: str | None = None,
-                 screen: bool = False):
+                 journal: str | os.PathLike | None = None, library: str | None = None):
         self.lib = load_library(library)
         self.log_file = Path(log_file)
-        self.screen_file = self.log_file.with_name(self.log_file.name + ".screen")
         self.comm = comm
         rank = 0 if comm is None else comm.Get_rank()
         self.rank = rank
-        args = ["liggghts", "-log", str(self.log_file), "-screen",
-                str(self.screen_file) if (rank == 0 and screen) else "/dev/null", "-echo", "log"]
+        self.screen_file = screen_file_of(self.log_file, rank)
+        self._screen = None
+        # the engine's own screen (rank 0 only) goes to /dev/null: ``_open_screen`` replaces
+        # it (``-screen none`` crashes LIGGGHTS 3.8)
+        args = ["liggghts", "-log", str(self.log_file), "-screen", "/dev/null", "-echo", "log"]
         argv = (ctypes.c_char_p * len(args))(*[a.encode() for a in args])
         handle = ctypes.c_void_p()
         # LIGGGHTS prints style-table warnings to the process's stdout when a second
@@ -184,6 +218,7 @@ class Liggghts:
         with _stdout_to(self.log_file.with_name(self.log_file.name + ".stdout")):
             self._open(args, argv, comm, handle)
         self.handle = handle
+        self._open_screen()
         self.journal_file = Path(journal) if journal else None
         self._journal = open(journal, "a", encoding="utf-8") if (journal and rank == 0) else None
 
@@ -199,12 +234,52 @@ class Liggghts:
             comm_ptr = comm_t.from_address(MPI._addressof(comm))
             self.lib.lammps_open(len(args), argv, comm_ptr, ctypes.byref(handle))
 
+    def _verified_head(self) -> _InstanceHead | None:
+        """The instance's leading members, or None if they do not look as ``lammps.h`` says:
+        on rank 0 ``infile`` is the C library's ``stdin`` (no ``-in`` switch), on the other
+        ranks it and ``screen`` are NULL; with a communicator, ``world`` is its handle."""
+        head = _InstanceHead.from_address(self.handle.value)
+        stdin = ctypes.c_void_p.in_dll(ctypes.CDLL(None), "stdin").value
+        expected_infile = stdin if self.rank == 0 else None
+        if head.infile != expected_infile or (self.rank > 0 and head.screen is not None):
+            return None
+        if self.comm is not None:
+            from mpi4py import MPI
+            if MPI._sizeof(MPI.Comm) == ctypes.sizeof(ctypes.c_void_p) and head.world != MPI._handleof(self.comm):
+                return None
+        return head
+
+    def _open_screen(self) -> None:
+        """Give the engine this rank's screen file, line-buffered (see the module docstring)."""
+        head = self._verified_head()
+        if head is None:
+            log.warning("the LIGGGHTS instance does not have the layout of lammps.h 3.8; an error raised "
+                        "on one rank alone will not be reported")
+            return
+        libc = _libc()
+        stream = libc.fopen(str(self.screen_file).encode(), b"w")
+        if not stream:
+            err = ctypes.get_errno()
+            raise OSError(err, f"cannot open the LIGGGHTS screen file: {os.strerror(err)}", str(self.screen_file))
+        libc.setvbuf(stream, None, _IOLBF, 0)
+        self._libc, self._screen = libc, stream
+        head.screen = stream
+
+    def _truncate_screen(self) -> None:
+        if self._screen:
+            self._libc.fflush(self._screen)
+            os.ftruncate(self._libc.fileno(self._screen), 0)
+            self._libc.rewind(self._screen)
+
     # -- lifetime ----------------------------------------------------------------
     def close(self) -> None:
         """Close the LIGGGHTS instance (idempotent)."""
         if self.handle:
             self.lib.lammps_close(self.handle)
             self.handle = ctypes.c_void_p()
+        if self._screen:
+            self._libc.fclose(self._screen)  # LIGGGHTS does not close a single world's screen
+            self._screen = None
         if self._journal:
             self._journal.close()
             self._journal = None
@@ -237,9 +312,10 @@ class Liggghts:
         self.lib.lammps_command(self.handle, encoded)
 
     def rotate_logs(self) -> None:
-        """Start the engine log and the journal afresh (they grow by a few lines per
-        ``run``); the newest commands and any ERROR line are what they are kept for."""
+        """Start the engine log, the screen file and the journal afresh (they grow by a few
+        lines per ``run``); the newest commands and any ERROR line are what they are kept for."""
         self.command(f"log {self.log_file}")
+        self._truncate_screen()
         if self._journal:
             self._journal.close()
             self._journal = open(self.journal_file, "w", encoding="utf-8")
@@ -383,7 +459,7 @@ class Liggghts:
 
     # -- diagnostics -------------------------------------------------------------
     def last_error(self) -> str | None:
-        """The last ERROR line in the log or screen file, if any."""
+        """The last ERROR line in the log or this rank's screen file, if any."""
         for path in (self.log_file, self.screen_file):
             err = last_error_in(path)
             if err:
@@ -414,8 +490,17 @@ class _stdout_to:
         os.close(self.saved)
 
 
+def screen_file_of(log_file: str | os.PathLike, rank: int) -> Path:
+    """The screen file of ``rank`` of an instance logging to ``log_file``:
+    ``liggghts.log`` -> ``liggghts.screen.<rank>``."""
+    log_file = Path(log_file)
+    return log_file.with_name(f"{log_file.stem}.screen.{rank}")
+
+
 def last_error_in(path: str | os.PathLike) -> str | None:
-    """The last line starting with ``ERROR`` in a LIGGGHTS log file, or None."""
+    """The last line starting with ``ERROR`` in a LIGGGHTS log or screen file, or None
+    (``ERROR: ...`` from an error raised on all ranks, ``ERROR on proc N: ...`` from one
+    raised on rank N alone)."""
     try:
         text = Path(path).read_text(errors="replace")
     except OSError:

@@ -13,8 +13,10 @@ import argparse
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from coupling.config.settings import BedKind
@@ -65,10 +67,13 @@ def _toml_dump(data: dict) -> str:
 # -- run -----------------------------------------------------------------------------------
 SUPERVISED = "BEDLOAD_SUPERVISED"
 EXIT_ENGINE = 4
+EXIT_OUTPUT = 5
+# exit codes a run reports itself (its message is printed already): the supervisor adds nothing
+_REPORTED = (0, EXIT_USAGE, EXIT_STOPPED, EXIT_OUTPUT, 130)
 
 
 def _set_parent_death_signal() -> None:
-    """In the child: die with the supervisor (Linux prctl PR_SET_PDEATHSIG = SIGKILL)."""
+    """In a child: die with the parent (Linux prctl PR_SET_PDEATHSIG = SIGKILL)."""
     import ctypes
     import signal
 
@@ -78,20 +83,94 @@ def _set_parent_death_signal() -> None:
         pass
 
 
-def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
-    """Run ``command`` (the run itself) in a child process and report an engine failure.
+class LauncherReport:
+    """What mpirun writes on standard error, passed on as it comes, except its framed
+    notices (blocks between lines of dashes), which are kept: the supervisor reads from
+    them which rank died and how, and reports that in one line instead.
+
+    Open MPI 4 phrases them (verified on this machine) as "process rank 1 with PID ...
+    exited on signal 9 (Killed)", "MPI_ABORT was invoked on rank 1 in communicator
+    MPI_COMM_WORLD with errorcode 1" and "Process name: [[...,0],1] Exit code: 1".
+    """
+
+    _PATTERNS = (
+        (re.compile(r"process rank (\d+) with PID \d+ on node \S+ exited on signal (\d+)"), "signal"),
+        (re.compile(r"MPI_ABORT was invoked on rank (\d+) in communicator \S+\s+with errorcode (\d+)"), "abort"),
+        (re.compile(r"Process name: \[\[\d+,\d+\],(\d+)\]\s+Exit code:\s+(\d+)"), "exit"),
+    )
+
+    def __init__(self, stream, sink):
+        self.stream, self.sink = stream, sink
+        self.notices: list[str] = []
+        self._thread = threading.Thread(target=self._pump, name="mpirun-stderr", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        pending, notice = b"", None
+        fd = self.stream.fileno()
+        while True:
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            for line in lines:
+                framing = len(line.strip()) >= 20 and set(line.strip()) == {ord("-")}
+                if notice is None and framing:
+                    notice = []
+                elif notice is not None and framing:
+                    self.notices.append(b"\n".join(notice).decode(errors="replace"))
+                    notice = None
+                elif notice is not None:
+                    notice.append(line)
+                else:
+                    self._write(line + b"\n")
+            if notice is None and b"\r" in pending:  # a progress bar redraws without a newline
+                head, _, pending = pending.rpartition(b"\r")
+                self._write(head + b"\r")
+        if notice:
+            self.notices.append(b"\n".join(notice).decode(errors="replace"))
+        if pending:
+            self._write(pending)
+
+    def _write(self, data: bytes) -> None:
+        self.sink.write(data)
+        self.sink.flush()
+
+    def wait(self) -> None:
+        self._thread.join()
+
+    def first_failure(self) -> dict | None:
+        """The first rank the notices name as having died: {rank, how, value} with how one of
+        "signal", "abort" (MPI_Abort with an error code) or "exit" (a non-zero exit code)."""
+        for notice in self.notices:
+            for pattern, how in self._PATTERNS:
+                m = pattern.search(notice)
+                if m:
+                    return {"rank": int(m.group(1)), "how": how, "value": int(m.group(2))}
+        return None
+
+
+def supervise(command: list[str], out: Path, env: dict | None = None, ranks: int = 1) -> int:
+    """Run ``command`` (the run itself, or mpirun starting it on ``ranks`` ranks) in a child
+    process and report how it ended if it died.
 
     A LIGGGHTS ERROR ends the process that holds the engine (no exception reaches Python),
     so the run happens in a child: when it dies without a summary, this process names the
-    ERROR line of the engine's log and the last command of the journal. SIGINT and SIGTERM
-    are passed on (once) to the child, which checkpoints and stops; the child dies with its
-    supervisor.
+    rank that died, the cause (its signal, or the engine's ERROR line from the log or that
+    rank's screen file), the last command of the journal and the last checkpoint. SIGINT
+    and SIGTERM are passed on (once) to the child, which checkpoints and stops; the child
+    (and, under mpirun, every rank) dies with its supervisor, and whatever is left of the
+    child's process group when it ends is killed.
     """
     import signal
 
     child_env = dict(env or os.environ)
     child_env[SUPERVISED] = "1"
-    proc = subprocess.Popen(command, env=child_env, process_group=0, preexec_fn=_set_parent_death_signal)
+    launcher = ranks > 1
+    proc = subprocess.Popen(command, env=child_env, process_group=0, preexec_fn=_set_parent_death_signal,
+                            stderr=subprocess.PIPE if launcher else None)
+    report = LauncherReport(proc.stderr, sys.stderr.buffer) if launcher else None
 
     def forward(signum, frame):
         try:
@@ -102,36 +181,84 @@ def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         code = proc.wait()
+        if report is not None:
+            report.wait()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-    if code in (0, EXIT_USAGE, EXIT_STOPPED, 130):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the group is the child's own (process_group=0)
+        except (ProcessLookupError, PermissionError):
+            pass
+    if code in _REPORTED:
         return code
-    print(f"bedload: error: {engine_failure(out, code)}", file=sys.stderr)
+    failure = report.first_failure() if report is not None else None
+    if failure is None and code < 0:
+        failure = {"rank": None, "how": "signal", "value": -code}
+    print(f"bedload: error: {engine_failure(out, code, failure, ranks)}", file=sys.stderr)
+    if report is not None and failure is None:
+        for notice in report.notices:  # unexplained: show what mpirun said
+            print(notice, file=sys.stderr)
     return EXIT_ENGINE
 
 
-def engine_failure(out: Path, code: int) -> str:
-    """What the run directory tells of a run that died (engine ERROR line, last command)."""
+def _signal_name(number: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def engine_failure(out: Path, code: int, failure: dict | None = None, ranks: int = 1) -> str:
+    """One line on a run that died: which rank and why (its signal, or the engine's ERROR
+    line: from ``liggghts.log`` for an error raised on all ranks, from the rank's screen
+    file ``liggghts.screen.N`` for one raised on rank N alone), the last command of the
+    journal (rank 0's), the last checkpoint and how to continue from it."""
     from coupling.engine.liggghts import last_error_in
 
-    error = None
-    for name in ("liggghts.log", "liggghts.log.screen"):
-        error = error or last_error_in(out / name)
-    last = None
+    screens = sorted(out.glob("liggghts.screen.[0-9]*"), key=lambda p: int(p.suffix[1:]))
+    one_rank = [(int(p.suffix[1:]), e) for p in screens if (e := last_error_in(p)) and e.startswith("ERROR on proc")]
+    all_ranks = last_error_in(out / "liggghts.log")
+    who = "the run" if ranks == 1 else "the run on {} ranks".format(ranks)
+    if failure is not None and failure["rank"] is not None and ranks > 1:
+        who = f"rank {failure['rank']} of {ranks}"
+    if one_rank:
+        rank, error = one_rank[0]
+        who = "the run" if ranks == 1 else f"rank {rank} of {ranks}"
+        message = f"the DEM engine stopped {who}: {error}"
+    elif all_ranks:
+        message = f"the DEM engine stopped {who}: {all_ranks}"
+    elif failure is not None and failure["how"] == "signal":
+        message = f"{who} was killed by {_signal_name(failure['value'])} (signal {failure['value']})"
+    elif failure is not None:
+        message = f"{who} ended with exit code {failure['value']} without an engine message"
+    else:
+        message = f"{who} died (exit code {code}) without an engine message"
+    if ranks > 1 and failure is not None:
+        message += "; mpirun stopped the other ranks"
     journal = out / "journal.in"
     if journal.is_file():
-        lines = [line for line in journal.read_text(errors="replace").splitlines() if line.strip()]
-        last = lines[-1] if lines else None
-    how = f"exit code {code}" if code >= 0 else f"signal {-code}"
-    if error:
-        message = f"the DEM engine stopped the run ({how}): {error}"
-    else:
-        message = (f"the run died ({how}) without an engine message (an error raised on one rank is "
-                   "written nowhere, or the process was killed)")
-    if last:
-        message += f"; last LIGGGHTS command: {last!r}"
-    return message + f". Logs: {out}/liggghts.log, {out}/run.log"
+        lines = [line for line in journal.read_text(errors="replace").splitlines()
+                 if line.strip() and not line.startswith("#")]
+        if lines:
+            message += f"; last LIGGGHTS command: {lines[-1]!r}"
+    checkpoint = _last_checkpoint_time(out)
+    if checkpoint is not None:
+        resume = f"bedload run --resume {out}" + (f" --ranks {ranks}" if ranks > 1 else "")
+        message += f"; last checkpoint at t = {checkpoint:.3f} s, continue with: {resume}"
+    return message + f". Logs: {out}/run.log, {out}/liggghts.log"
+
+
+def _last_checkpoint_time(out: Path) -> float | None:
+    """Simulated time of the last checkpoint the run logged (``run.log``), if any."""
+    try:
+        text = (out / "run.log").read_text(errors="replace")
+    except OSError:
+        return None
+    times = re.findall(r"checkpoint at t = ([0-9.]+) s", text)
+    return float(times[-1]) if times else None
 
 
 def _case_and_run_directory(args):
@@ -162,6 +289,8 @@ def _refuse_existing(out: Path, force: bool) -> None:
 def cmd_run(args) -> int:
     if args.ranks and args.ranks > 1 and not under_mpirun():
         return _launch_mpi(args.ranks, args)
+    if under_mpirun():
+        _set_parent_death_signal()  # a rank must not outlive mpirun
     from coupling.config.case import ConfigError
     from coupling.driver.run import Run, RunDirectoryExists
 
@@ -287,7 +416,7 @@ def _launch_mpi(ranks: int, args) -> int:
     else:
         _, out = _case_and_run_directory(args)
         _refuse_existing(out, args.force)
-    return supervise(cmd, out, env=mpi_env())
+    return supervise(cmd, out, env=mpi_env(), ranks=ranks)
 
 
 def _log_to(path: Path | None, quiet: bool) -> None:

@@ -1,0 +1,216 @@
+"""A 2-rank coupled run that loses a rank stops cleanly, says which rank and why, and resumes.
+
+The case is small (a 5 cm x 3 cm bed, 30 saltating grains, 0.05 s spin-up and 0.15 s
+measured, a checkpoint every 0.05 s) so that each run takes seconds of wall time.
+
+- SIGKILL to rank 1 (the rank without the output, whose end nobody else reports) after
+  the checkpoint at t = 0.15 s: the whole run ends within 30 s of the kill (Open MPI's
+  mpirun stops the other rank; the supervisor kills what is left of its process group),
+  exits with a non-zero code and names rank 1 and the signal; no process of the run
+  remains; run.h5 holds every row of the checkpoint; ``--resume`` on 2 ranks completes
+  and gives the uninterrupted 2-rank run's results (bound below).
+- An engine error on rank 1 alone (``BEDLOAD_TEST_ENGINE_ERROR``, see
+  ``coupling.driver.run.raise_engine_error_on_rank``): LIGGGHTS' ``Error::one`` writes
+  its ERROR line to that rank's screen only and aborts; the run ends within 30 s with
+  that ERROR line, naming rank 1, in its message. The trigger is a test hook read from
+  the environment, which a case file cannot set; the error itself is the engine's own
+  (its per-atom variable evaluation divides by zero on the owner of one atom), raised by
+  commands that are the same on every rank, as a real one-rank failure is. A natural one
+  (a neighbour-list overflow, a lost atom) cannot be provoked on one chosen rank of a
+  small case, and case-file engine commands are restricted (issue 14, point 1).
+
+Resume on 2 ranks is compared with the uninterrupted 2-rank run bit for bit: the
+LIGGGHTS restart file keeps each rank's atoms and their order, every rank restores its
+own coupler state and random streams, and the reductions over 2 ranks (MPI_Allreduce
+of the source totals, the statistics sums) add the same numbers in the same order in
+both runs, so there is no round-off difference to allow for.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+h5py = pytest.importorskip("h5py")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = [pytest.mark.mpi, pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not installed")]
+
+CASE = """
+name = "rank-failure"
+[domain]
+length_x = 0.05
+width = 0.03
+[particles]
+model = "saltation"
+[supply]
+initial_grains = 30
+control = false
+max_spinup = 0.05
+min_spinup = 0.0
+[run]
+sim_time = 0.15
+[output]
+profile_every = 0.01
+snapshot_every = 0.05
+checkpoint_every = 0.05
+"""
+STOP_WITHIN = 30.0  # [s] of wall time from the failure to the end of the whole run
+
+
+def _env(**extra) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("BEDLOAD_TEST_ENGINE_ERROR", None)
+    env.update(extra)
+    return env
+
+
+def bedload(*args, env=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env=env or _env())
+
+
+def finish(proc, timeout=300):
+    out, err = proc.communicate(timeout=timeout)
+    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
+    return proc.returncode, summary, err
+
+
+def wait_for_log(run_dir: Path, text: str, proc, timeout=240.0) -> None:
+    deadline = time.monotonic() + timeout
+    log = run_dir / "run.log"
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text():
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} did not appear in {log}")
+
+
+def processes_of(run_dir: Path) -> dict[int, int | None]:
+    """Live processes (pid -> MPI rank or None) whose command line names ``run_dir``,
+    read from /proc: the supervisor, mpirun and the ranks all carry ``--out DIR`` or
+    ``--resume DIR``."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            status = (entry / "status").read_text()
+            environ = (entry / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if str(run_dir).encode() not in cmdline or "\nState:\tZ" in status:
+            continue
+        rank = next((int(e.split(b"=", 1)[1]) for e in environ if e.startswith(b"OMPI_COMM_WORLD_RANK=")), None)
+        found[int(entry.name)] = rank
+    return found
+
+
+def assert_nothing_left(run_dir: Path) -> None:
+    deadline = time.monotonic() + 5.0
+    while processes_of(run_dir) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert processes_of(run_dir) == {}, "processes of the run are left"
+
+
+def numbers(summary: dict, prefix: str = "") -> dict:
+    """Every numeric leaf of a summary, with dotted keys (wall_time left out)."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(numbers(value, prefix + key + "."))
+        elif key != "wall_time" and (value is None or isinstance(value, (int, float))):
+            out[prefix + key] = value
+    return out
+
+
+@pytest.fixture(scope="module")
+def case_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rank_failure") / "case.toml"
+    path.write_text(CASE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def straight(case_file):
+    """The uninterrupted 2-rank run: (run directory, summary)."""
+    out = case_file.parent / "straight"
+    code, summary, err = finish(bedload(str(case_file), "--ranks", "2", "--out", str(out)))
+    assert code == 0, err[-3000:]
+    assert summary["ranks"] == 2 and summary["stop_reason"] == "stop_time"
+    return out, summary
+
+
+def test_sigkill_of_one_rank_stops_the_run_and_it_resumes(case_file, straight, tmp_path):
+    run_dir = tmp_path / "killed"
+    proc = bedload(str(case_file), "--ranks", "2", "--out", str(run_dir))
+    wait_for_log(run_dir, "checkpoint at t = 0.150000 s", proc)
+    time.sleep(0.3)  # somewhere in the intervals after the checkpoint
+    ranks = {rank: pid for pid, rank in processes_of(run_dir).items() if rank is not None}
+    assert sorted(ranks) == [0, 1], ranks
+    killed_at = time.monotonic()
+    os.kill(ranks[1], signal.SIGKILL)
+    code, _, err = finish(proc, timeout=120)
+    took = time.monotonic() - killed_at
+    assert took < STOP_WITHIN, f"the run took {took:.1f} s to stop"
+    assert code == 4, err[-3000:]
+    message = [line for line in err.splitlines() if line.startswith("bedload: error:")]
+    assert len(message) == 1, err[-3000:]
+    assert "rank 1 of 2 was killed by SIGKILL" in message[0]
+    assert f"bedload run --resume {run_dir} --ranks 2" in message[0]
+    assert_nothing_left(run_dir)
+
+    # run.h5 holds (at least) every row the checkpoint counts: it was flushed before it
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        times = f["profiles/time"][()]
+        assert times.size >= 15 and times[14] == pytest.approx(0.15) and np.all(np.diff(times) > 0)
+
+    code, resumed, err = finish(bedload("--resume", str(run_dir), "--ranks", "2"))
+    assert code == 0, err[-3000:]
+    assert resumed["stop_reason"] == "stop_time" and resumed["ranks"] == 2
+    got, want = numbers(resumed), numbers(straight[1])
+    assert got.keys() == want.keys()
+    assert {k: (v, want[k]) for k, v in got.items() if v != want[k]} == {}
+    with h5py.File(straight[0] / "run.h5", "r") as a, h5py.File(run_dir / "run.h5", "r") as b:
+        for group in ("profiles", "snapshots/fluid", "statistics"):
+            for name, ds in a[group].items():
+                assert np.array_equal(ds[()], b[group][name][()], equal_nan=True), f"/{group}/{name}"
+        assert sorted(a["snapshots/particles"]) == sorted(b["snapshots/particles"])
+        for name in a["snapshots/particles"]:
+            for key in ("ids", "x", "y", "u", "v"):
+                assert np.array_equal(a["snapshots/particles"][name][key][()],
+                                      b["snapshots/particles"][name][key][()]), f"{name}/{key}"
+
+
+def test_engine_error_on_one_rank_is_reported_with_its_error_line(case_file, tmp_path):
+    run_dir = tmp_path / "engine-error"
+    proc = bedload(str(case_file), "--ranks", "2", "--out", str(run_dir),
+                   env=_env(BEDLOAD_TEST_ENGINE_ERROR="1:0.1"))
+    wait_for_log(run_dir, "raising an engine error on rank 1", proc)
+    raised_at = time.monotonic()
+    code, _, err = finish(proc, timeout=120)
+    took = time.monotonic() - raised_at
+    assert took < STOP_WITHIN, f"the run took {took:.1f} s to stop"
+    assert code == 4, err[-3000:]
+    message = [line for line in err.splitlines() if line.startswith("bedload: error:")]
+    assert len(message) == 1, err[-3000:]
+    assert "the DEM engine stopped rank 1 of 2: ERROR on proc 1: Divide by 0 in variable formula" in message[0]
+    # the line came from rank 1's own screen file, where LIGGGHTS wrote it before MPI_Abort
+    assert "ERROR on proc 1: Divide by 0" in (run_dir / "liggghts.screen.1").read_text()
+    assert "checkpoint at t = 0.100 s" in message[0]
+    assert_nothing_left(run_dir)
