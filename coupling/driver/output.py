@@ -20,7 +20,20 @@
 
 Appends go to chunked, resizable datasets; the file is flushed every ``flush_every``
 wall-clock seconds, at every checkpoint and at the end, so a killed run keeps everything
-up to its last flush. The file is written in the oldest HDF5 format that holds it (the
+up to its last flush.
+
+A full disk must not reach the HDF5 library: after a failed write it reports the error
+in an object's destructor (where Python can only print it), and the next flush crashes
+the process (verified with h5py 3.16 / HDF5 2.0 on a full tmpfs: a segmentation fault).
+So before every write ``RunFile`` makes sure that disk space for it is reserved past the
+end of the file (``fallocate`` with ``FALLOC_FL_KEEP_SIZE``: the blocks are the file's,
+its size is unchanged, and HDF5's writes into them cannot fail for want of space). The
+reservation runs ahead in steps of ``RESERVE_STEP`` and at least four times the bytes of
+the write (raw data, whole chunks, plus ``METADATA_SLACK`` for HDF5's own records); when
+it cannot be made (no space, a quota, a file-size limit) the write is refused with an
+``OutputError`` naming the file and the cause, and the file keeps everything up to the
+last write. ``close`` gives the unused reservation back. On a file system without
+``fallocate`` the free space (``statvfs``) is checked instead. The file is written in the oldest HDF5 format that holds it (the
 default ``libver``): the newer superblock of ``libver="latest"`` records "open for
 writing" in the file, and a file left so by a killed process cannot be opened again
 without ``h5clear``. On resume (``coupling.driver.checkpoint``) the rows written after the
@@ -29,6 +42,8 @@ checkpoint are cut away (``truncate``, ``delete_particle_snapshots``).
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import json
 import os
 import time as wallclock
@@ -38,16 +53,50 @@ import h5py
 import numpy as np
 
 
+RESERVE_STEP = 8 * 2 ** 20  # [bytes] disk space reserved past the end of run.h5 at a time
+METADATA_SLACK = 2 ** 20  # [bytes] allowance for HDF5's own records in one write
+
+
+# errno values that mean "this machine cannot take the output" (not a bug of the program)
+DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO, errno.EACCES, errno.EPERM)
+
+
+class OutputError(OSError):
+    """A file of the run directory could not be written (full disk, quota, size limit,
+    read-only file system): ``path`` and ``cause`` say which and why."""
+
+    def __init__(self, path, cause: str, errno_: int | None = None):
+        super().__init__(errno_, cause, str(path))
+        self.path, self.cause = Path(path), cause
+
+    def __str__(self) -> str:
+        return f"cannot write {self.path}: {self.cause}"
+
+
+def output_error(path, exc: BaseException) -> OutputError:
+    """``exc`` (raised while writing ``path``) as an ``OutputError``."""
+    if isinstance(exc, OutputError):
+        return exc
+    code = getattr(exc, "errno", None)
+    cause = os.strerror(code) if code else str(exc).split("\n")[0]
+    return OutputError(path, f"{cause} (errno {code})" if code else cause, code)
+
+
 def write_json_atomic(path: Path, data: dict) -> None:
-    """Write JSON to a temporary name in the same directory, fsync, then rename."""
+    """Write JSON to a temporary name in the same directory, fsync, then rename
+    (``OutputError`` if it cannot be written; the previous file is then kept)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise output_error(path, exc) from exc
 
 
 def _json_default(value):
@@ -71,37 +120,89 @@ class RunFile:
 
     def __init__(self, path: Path, flush_every: float = 10.0, resume: bool = False):
         self.path = Path(path)
-        self.h5 = h5py.File(self.path, "a" if resume else "w")
+        try:
+            self.h5 = h5py.File(self.path, "a" if resume else "w")
+        except OSError as exc:
+            raise output_error(self.path, exc) from exc
         self.flush_every = flush_every
         self._last_flush = wallclock.monotonic()
+        self._reserved = 0
+        self._failed = False
+        self._make_room(0)
+
+    # -- disk space ----------------------------------------------------------------
+    def _make_room(self, nbytes: int) -> None:
+        """Reserve disk space for a write of about ``nbytes`` (see the module docstring);
+        ``OutputError`` when there is none."""
+        if self._failed:
+            raise OutputError(self.path, "an earlier write failed")
+        end = self.h5.id.get_filesize()
+        if end + 2 * (nbytes + METADATA_SLACK) <= self._reserved:
+            return
+        target = end + max(RESERVE_STEP, 4 * (nbytes + METADATA_SLACK))
+        code = _reserve(self.h5.id.get_vfd_handle(), target)
+        if code in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+            st = os.statvfs(self.path)
+            code = errno.ENOSPC if st.f_bavail * st.f_frsize < target - end else 0
+        if code:
+            raise OutputError(self.path, f"{os.strerror(code)} (errno {code}; no room for the next "
+                                         f"{(target - end) / 2 ** 20:.0f} MiB)", code)
+        self._reserved = target
+
+    def _release_room(self) -> None:
+        """Give back the reserved blocks past the end of the (closed) file."""
+        try:
+            os.truncate(self.path, os.path.getsize(self.path))
+        except OSError:
+            pass
+        self._reserved = 0
+
+    def _guarded(self, nbytes: int, write) -> None:
+        """Run ``write`` (HDF5 calls) after reserving room for ``nbytes``; an HDF5 error
+        becomes an ``OutputError`` and the file is written no more."""
+        self._make_room(nbytes)
+        try:
+            write()
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._failed = True
+            raise output_error(self.path, exc) from exc
 
     # -- writing -------------------------------------------------------------------
     def write_header(self, attrs: dict, grid, bed: dict) -> None:
-        for key, value in attrs.items():
-            self.h5.attrs[key] = value
-        g = self.h5.require_group("grid")
-        for name in ("y_centres", "y_faces", "x_centres", "dy"):
-            if name in g:
-                del g[name]
-            g[name] = getattr(grid, name)
-        b = self.h5.require_group("bed")
-        for key, value in bed.items():
-            b.attrs[key] = value
-        self.h5.flush()
+        def write():
+            for key, value in attrs.items():
+                self.h5.attrs[key] = value
+            g = self.h5.require_group("grid")
+            for name in ("y_centres", "y_faces", "x_centres", "dy"):
+                if name in g:
+                    del g[name]
+                g[name] = getattr(grid, name)
+            b = self.h5.require_group("bed")
+            for key, value in bed.items():
+                b.attrs[key] = value
+            self.h5.flush()
+        self._guarded(sum(np.asarray(getattr(grid, n)).nbytes for n in ("y_centres", "y_faces", "x_centres", "dy")),
+                      write)
 
     def append(self, group: str, row: dict) -> None:
         """Append one record (name -> scalar or array) to resizable datasets of ``group``."""
-        g = self.h5.require_group(group)
-        for name, value in row.items():
-            value = np.asarray(value, dtype=float)
-            if name not in g:
-                g.create_dataset(name, shape=(0,) + value.shape, maxshape=(None,) + value.shape,
-                                 chunks=(64,) + value.shape if value.size < 4096 else (1,) + value.shape,
-                                 dtype="f8")
-            ds = g[name]
-            n = ds.shape[0]
-            ds.resize(n + 1, axis=0)
-            ds[n] = value
+        row = {name: np.asarray(value, dtype=float) for name, value in row.items()}
+
+        def chunk_rows(value):
+            return 64 if value.size < 4096 else 1
+
+        def write():
+            g = self.h5.require_group(group)
+            for name, value in row.items():
+                if name not in g:
+                    g.create_dataset(name, shape=(0,) + value.shape, maxshape=(None,) + value.shape,
+                                     chunks=(chunk_rows(value),) + value.shape, dtype="f8")
+                ds = g[name]
+                n = ds.shape[0]
+                ds.resize(n + 1, axis=0)
+                ds[n] = value
+        # a row may start a new chunk of every dataset
+        self._guarded(sum(chunk_rows(v) * v.nbytes for v in row.values()), write)
         self.maybe_flush()
 
     def truncate(self, group: str, length: int) -> None:
@@ -131,32 +232,38 @@ class RunFile:
             del g[name]
 
     def write_particles(self, index: int, time: float, arrays: dict) -> None:
-        g = self.h5.require_group("snapshots/particles")
-        name = f"{index:06d}"
-        if name in g:
-            del g[name]
-        s = g.create_group(name)
-        s.attrs["time"] = time
-        for key, value in arrays.items():
-            s.create_dataset(key, data=value, compression="gzip", compression_opts=4)
+        def write():
+            g = self.h5.require_group("snapshots/particles")
+            name = f"{index:06d}"
+            if name in g:
+                del g[name]
+            s = g.create_group(name)
+            s.attrs["time"] = time
+            for key, value in arrays.items():
+                s.create_dataset(key, data=value, compression="gzip", compression_opts=4)
+        # gzip adds at most a few bytes per 32 KiB block to data it cannot compress
+        self._guarded(int(1.01 * sum(np.asarray(v).nbytes for v in arrays.values())), write)
         self.maybe_flush()
 
     def write_statistics(self, stats: dict, spinup: list) -> None:
-        if "statistics" in self.h5:
-            del self.h5["statistics"]
-        g = self.h5.create_group("statistics")
-        for key, value in stats.items():
-            if isinstance(value, np.ndarray):
-                g[key] = value
-            elif value is None:
-                continue
-            else:
-                g.attrs[key] = value
-        if "spinup" in self.h5:
-            del self.h5["spinup"]
-        s = self.h5.create_group("spinup")
         hist = np.array(spinup, dtype=float).reshape(-1, 3)
-        s["time"], s["n_grains"], s["q_s"] = hist[:, 0], hist[:, 1], hist[:, 2]
+
+        def write():
+            if "statistics" in self.h5:
+                del self.h5["statistics"]
+            g = self.h5.create_group("statistics")
+            for key, value in stats.items():
+                if isinstance(value, np.ndarray):
+                    g[key] = value
+                elif value is None:
+                    continue
+                else:
+                    g.attrs[key] = value
+            if "spinup" in self.h5:
+                del self.h5["spinup"]
+            s = self.h5.create_group("spinup")
+            s["time"], s["n_grains"], s["q_s"] = hist[:, 0], hist[:, 1], hist[:, 2]
+        self._guarded(hist.nbytes + sum(v.nbytes for v in stats.values() if isinstance(v, np.ndarray)), write)
         self.flush()
 
     def maybe_flush(self) -> None:
@@ -165,15 +272,51 @@ class RunFile:
 
     def flush(self, durable: bool = False) -> None:
         """Write the file's buffers to the operating system; ``durable`` also fsyncs them."""
-        self.h5.flush()
+        self._guarded(0, self.h5.flush)
         if durable:
             try:
                 os.fsync(self.h5.id.get_vfd_handle())
-            except (OSError, ValueError, TypeError):  # a driver without a file descriptor
+            except (ValueError, TypeError):  # a driver without a file descriptor
                 pass
+            except OSError as exc:
+                self._failed = True
+                raise output_error(self.path, exc) from exc
         self._last_flush = wallclock.monotonic()
 
     def close(self) -> None:
-        if self.h5.id.valid:
-            self.h5.flush()
+        """Flush and close the file, and give back its unused disk reservation. After a
+        failed write nothing more is written: the file keeps what it held then."""
+        if not self.h5.id.valid:
+            return
+        if self._failed:
+            # HDF5 would try to write its cached records, and may crash doing so: let them
+            # go to /dev/null, so that the file on disk stays as the last good write left it
+            null = os.open(os.devnull, os.O_WRONLY)
+            try:
+                os.dup2(null, self.h5.id.get_vfd_handle())
+            finally:
+                os.close(null)
+            try:
+                self.h5.close()
+            except (OSError, RuntimeError):
+                pass
+            self._release_room()
+            return
+        try:
+            self._guarded(0, self.h5.flush)
+        finally:
             self.h5.close()
+            self._release_room()
+
+
+_FALLOC_FL_KEEP_SIZE = 1
+_libc = ctypes.CDLL(None, use_errno=True)
+_libc.fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+
+
+def _reserve(fd: int, length: int) -> int:
+    """Allocate the blocks of ``fd`` up to byte ``length`` without changing its size
+    (Linux ``fallocate(FALLOC_FL_KEEP_SIZE)``); returns 0 or the errno."""
+    if _libc.fallocate(fd, _FALLOC_FL_KEEP_SIZE, 0, length) == 0:
+        return 0
+    return ctypes.get_errno()

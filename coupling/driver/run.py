@@ -41,7 +41,7 @@ from coupling.config.case import Case, case_from_dict
 from coupling.config.settings import BedKind
 from coupling.coupler import Coupler
 from coupling.driver.checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
-from coupling.driver.output import RunFile, write_json_atomic
+from coupling.driver.output import DISK_ERRORS, OutputError, RunFile, output_error, write_json_atomic
 from coupling.driver.simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
 from coupling.driver.statistics import ParticleStatistics
 from coupling.driver.supply import SupplyController, initial_grain_count
@@ -367,6 +367,18 @@ class Run:
         except KeyboardInterrupt:
             reason = "interrupted by SIGINT"
             raise
+        except OSError as exc:
+            if not isinstance(exc, OutputError) and exc.errno not in DISK_ERRORS:
+                self._failure = exc
+                raise
+            failure = self._failure = output_error(exc.filename or self.out, exc)
+            reason = f"output failed: {failure}"
+            if failure is exc:
+                raise
+            raise failure from exc
+        except BaseException as exc:
+            self._failure = exc
+            raise
         finally:
             summary = self._finish(reason, t_wall, self._bar)
             for s, handler in previous.items():
@@ -454,28 +466,45 @@ class Run:
                             "snapshots/fluid": self.file.rows("snapshots/fluid"),
                             "particles": self.snapshot_index},
             }
-        write_checkpoint(self.out, c.dem, state, comm=self.comm)
+        try:
+            write_checkpoint(self.out, c.dem, state, comm=self.comm)
+        except OSError as exc:
+            raise output_error(exc.filename or self.out / CHECKPOINT_DIR, exc) from exc
         c.dem.resetup()
         self.last_checkpoint_time = c.time
         log.info("checkpoint at t = %.6f s", c.time)
 
     def _finish(self, reason: str, t_wall: float, bar) -> dict:
+        """Statistics, summary and files at the end of the run (collective). After an
+        exception (``_failure``) a parallel run does no collective work -- the other ranks
+        are not at the same point, and would wait for this one forever -- and nothing
+        written here may hide the exception: rank 0 closes the files it can and the CLI
+        stops all ranks."""
         if getattr(self, "_finished", None) is not None:
             return self._finished
-        stats = self.stats.reduced(self.comm) if hasattr(self, "stats") else {}
-        summary = self._summary(stats, reason, self._wall_before + wallclock.monotonic() - t_wall) if hasattr(
-            self, "coupler") else {
-            "stop_reason": reason}
+        failed = getattr(self, "_failure", None) is not None
+        collective = self.comm is None or not failed
+        stats = self.stats.reduced(self.comm) if hasattr(self, "stats") and collective else {}
+        if hasattr(self, "coupler") and collective:
+            summary = self._summary(stats, reason, self._wall_before + wallclock.monotonic() - t_wall)
+        else:
+            summary = {"stop_reason": reason}
         if self.rank == 0:
             if bar is not None:
                 bar.n = round(self.coupler.time, 6) if hasattr(self, "coupler") else 0
                 bar.close()
-            if getattr(self, "file", None) is not None:
-                try:
-                    self.file.write_statistics(stats, self.controller.history)
-                finally:
-                    self.file.close()
-            write_json_atomic(self.out / "summary.json", summary)
+            try:
+                if getattr(self, "file", None) is not None:
+                    try:
+                        if collective:
+                            self.file.write_statistics(stats, self.controller.history)
+                    finally:
+                        self.file.close()
+                write_json_atomic(self.out / "summary.json", summary)
+            except OutputError as exc:
+                if not failed:
+                    raise
+                log.warning("after the failure, %s", exc)
         if hasattr(self, "lmp"):
             self.lmp.close()
         self._finished = summary

@@ -304,8 +304,11 @@ class Liggghts:
             # flushed to the OS, which keeps it when this process dies (LIGGGHTS' exit or
             # MPI_Abort); no fsync: it only guards against a crash of the OS and cost
             # about 0.9 ms per command, 20 % of a 50-step interval of the default case
-            self._journal.write(line + "\n")
-            self._journal.flush()
+            try:
+                self._journal.write(line + "\n")
+                self._journal.flush()
+            except OSError as exc:
+                raise OSError(exc.errno, exc.strerror, str(self.journal_file)) from exc
         encoded = line.encode()
         if before_call is not None:
             before_call()

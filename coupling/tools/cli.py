@@ -286,30 +286,67 @@ def _refuse_existing(out: Path, force: bool) -> None:
         raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
 
 
+def _writable_directory(out: Path, option: str, create: bool = True) -> None:
+    """Make sure the run directory ``out`` (given with ``option``) exists, or can be made,
+    and takes files: a user mistake (exit 2) otherwise, named with the cause."""
+    probe = out / ".bedload-write-test"
+    try:
+        if create:
+            out.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        cause = exc.strerror or str(exc)
+        raise UserError(f"{option} {str(out)!r}: cannot write the run directory there ({cause}); "
+                        "give a directory you can write to") from None
+
+
+def _output_failed(exc, run, out: Path) -> int:
+    """A file of the run directory could not be written: one line with the file, the cause,
+    where the run stopped and how to continue; every rank is stopped."""
+    from coupling.tools.common import world_size
+
+    if _world_rank() == 0:
+        where = f" at t = {run.coupler.time:.3f} s" if run is not None and hasattr(run, "coupler") else ""
+        message = f"bedload: error: {exc}; the run stopped{where}"
+        checkpoint = getattr(run, "last_checkpoint_time", None)
+        if checkpoint is not None:
+            ranks = f" --ranks {world_size()}" if world_size() > 1 else ""
+            message += (f"; its last checkpoint (t = {checkpoint:.3f} s) is complete: make room, then continue "
+                        f"with: bedload run --resume {out}{ranks}")
+        print(message, file=sys.stderr)
+    return _stop_all_ranks(EXIT_OUTPUT)
+
+
 def cmd_run(args) -> int:
     if args.ranks and args.ranks > 1 and not under_mpirun():
         return _launch_mpi(args.ranks, args)
     if under_mpirun():
         _set_parent_death_signal()  # a rank must not outlive mpirun
     from coupling.config.case import ConfigError
+    from coupling.driver.output import OutputError
     from coupling.driver.run import Run, RunDirectoryExists
 
     supervise_here = not os.environ.get(SUPERVISED) and not under_mpirun()
     if args.resume:
         if supervise_here:
+            if Path(args.resume).is_dir():
+                _writable_directory(Path(args.resume), "--resume", create=False)
             return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], Path(args.resume))
         return _resume_run(args)
     case, out = _case_and_run_directory(args)
     if supervise_here:
         _refuse_existing(out, args.force)
+        _writable_directory(out, "--out")
         return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], out)
     comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     if rank == 0:
         _refuse_existing(out, args.force)
-        out.mkdir(parents=True, exist_ok=True)
+        _writable_directory(out, "--out")
         (out / "run.log").unlink(missing_ok=True)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
+    run = None
     try:
         from coupling.driver.guards import preflight
         for warning in preflight(case):
@@ -321,6 +358,8 @@ def cmd_run(args) -> int:
         raise UserError(str(exc)) from None
     except ConfigError as exc:
         raise UserError(str(exc)) from None
+    except OutputError as exc:
+        return _output_failed(exc, run, out)
     return _report_run(args, summary, out, rank, run)
 
 
@@ -342,6 +381,7 @@ def _resume_run(args) -> int:
     """``bedload run --resume DIR``: continue the run of DIR from its last checkpoint."""
     from coupling.config.case import ConfigError
     from coupling.driver.checkpoint import NoCheckpoint, read_checkpoint
+    from coupling.driver.output import OutputError
     from coupling.driver.run import Run
 
     given = [name for name, value in (("a case", args.case), ("--model", args.model), ("--sim-time", args.sim_time),
@@ -366,11 +406,16 @@ def _resume_run(args) -> int:
             raise UserError(f"the run in {str(out)!r} is complete (summary.json says stop_time); nothing to resume")
     comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
+    if rank == 0:
+        _writable_directory(out, "--resume", create=False)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
     log.info("resuming %s from t = %.6f s", out, state["time"])
+    run = None
     try:
         run = Run.resume(out, comm=comm, progress=not args.no_progress, command=" ".join(sys.argv))
         summary = run.execute()
+    except OutputError as exc:
+        return _output_failed(exc, run, out)
     except (ConfigError, ValueError, NoCheckpoint) as exc:
         raise UserError(f"cannot resume {str(out)!r}: {exc}") from None
     return _report_run(args, summary, out, rank, run)
@@ -419,12 +464,24 @@ def _launch_mpi(ranks: int, args) -> int:
     return supervise(cmd, out, env=mpi_env(), ranks=ranks)
 
 
+class _RunLogHandler(logging.FileHandler):
+    """``run.log``: when it cannot be written (a full disk), say so once on standard error
+    and stop writing it, instead of logging's traceback per record; the run goes on until
+    an output it needs fails."""
+
+    def handleError(self, record) -> None:
+        exc = sys.exc_info()[1]
+        print(f"bedload: warning: cannot write {self.baseFilename}: "
+              f"{getattr(exc, 'strerror', None) or exc}; the run log stops here", file=sys.stderr)
+        logging.getLogger().removeHandler(self)
+
+
 def _log_to(path: Path | None, quiet: bool) -> None:
     root = logging.getLogger()
     root.setLevel(logging.INFO)
     fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
     if path is not None:
-        fh = logging.FileHandler(path)
+        fh = _RunLogHandler(path)
         fh.setFormatter(fmt)
         root.addHandler(fh)
     sh = logging.StreamHandler(sys.stderr)
@@ -599,11 +656,41 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except UserError as exc:
-        print(f"bedload: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        if _world_rank() == 0:
+            print(f"bedload: error: {exc}", file=sys.stderr)
+        return _stop_all_ranks(EXIT_USAGE)
     except KeyboardInterrupt:
-        print("bedload: interrupted; results written so far are kept", file=sys.stderr)
-        return 130
+        if _world_rank() == 0:
+            print("bedload: interrupted; results written so far are kept", file=sys.stderr)
+        return _stop_all_ranks(130)
+    except Exception:
+        if not under_mpirun():
+            raise
+        import traceback
+        traceback.print_exc()
+        return _stop_all_ranks(1)
+
+
+def _world_rank() -> int:
+    """This process's rank under mpirun (0 outside it)."""
+    for key in ("OMPI_COMM_WORLD_RANK", "PMI_RANK"):
+        try:
+            return int(os.environ[key])
+        except (KeyError, ValueError):
+            continue
+    return 0
+
+
+def _stop_all_ranks(code: int) -> int:
+    """Under mpirun, end every rank now with ``code`` (``MPI_Abort``): a rank that merely
+    returned would wait in ``MPI_Finalize`` for ranks that wait in a collective for it.
+    Outside mpirun, return ``code``."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    if under_mpirun() and mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        mpi.COMM_WORLD.Abort(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,228 @@
+"""Run-directory hygiene: a directory that cannot be written, a disk that fills up during a
+run, and an HDF5 write cut off by SIGKILL.
+
+The tests run as root, for whom permission bits do not apply: an unwritable directory is
+a path under a regular file, or a read-only tmpfs mount; a full disk is a small tmpfs
+that the test fills while the run goes on (another program filling the disk), or, where
+mounting is not allowed, a file-size limit (RLIMIT_FSIZE) on the run.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CASE = """
+name = "disk"
+[domain]
+length_x = 0.05
+width = 0.03
+[particles]
+model = "saltation"
+[supply]
+initial_grains = 30
+control = false
+max_spinup = 0.05
+min_spinup = 0.0
+[run]
+sim_time = 0.4
+[output]
+profile_every = 0.01
+snapshot_every = 0.05
+checkpoint_every = 0.05
+"""
+
+
+def bedload(*args, preexec_fn=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), preexec_fn=preexec_fn)
+
+
+def finish(proc, timeout=300):
+    out, err = proc.communicate(timeout=timeout)
+    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
+    return proc.returncode, summary, err
+
+
+def wait_for_log(run_dir: Path, text: str, proc, timeout=180.0) -> None:
+    deadline = time.monotonic() + timeout
+    log = run_dir / "run.log"
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text(errors="replace"):
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} did not appear in {log}")
+
+
+def mount_tmpfs(where: Path, options: str) -> bool:
+    where.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True)
+    return done.returncode == 0
+
+
+def unmount(where: Path) -> None:
+    subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+def error_lines(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("bedload: error:")]
+
+
+@pytest.fixture
+def case_file(tmp_path):
+    path = tmp_path / "disk.toml"
+    path.write_text(CASE)
+    return path
+
+
+# -- a directory that cannot be written ------------------------------------------------------
+def test_run_directory_under_a_regular_file_is_a_user_error(case_file, tmp_path):
+    (tmp_path / "a-file").write_text("not a directory")
+    out = tmp_path / "a-file" / "run"
+    code, _, err = finish(bedload(str(case_file), "--out", str(out)), timeout=60)
+    assert code == 2, err
+    assert error_lines(err) == [f"bedload: error: --out {str(out)!r}: cannot write the run directory there "
+                                "(Not a directory); give a directory you can write to"], err
+    assert "Traceback" not in err
+
+
+def test_run_directory_on_a_read_only_file_system_is_a_user_error(case_file, tmp_path):
+    ro = tmp_path / "ro"
+    if not mount_tmpfs(ro, "size=1m,ro"):
+        pytest.skip("cannot mount a tmpfs here (not root, or no CAP_SYS_ADMIN)")
+    try:
+        for args in ((str(case_file), "--out", str(ro / "run")), (str(case_file), "--out", str(ro), "--force")):
+            code, _, err = finish(bedload(*args), timeout=60)
+            assert code == 2, err
+            assert len(error_lines(err)) == 1 and "Read-only file system" in err and "Traceback" not in err, err
+            assert not (ro / "run").exists()
+    finally:
+        unmount(ro)
+
+
+# -- a disk that fills up ----------------------------------------------------------------------
+def _fill(disk: Path) -> Path:
+    """Write a ballast file until the file system has no space left."""
+    ballast = disk / "ballast"
+    block = b"\0" * 2 ** 16
+    with open(ballast, "wb") as fh:
+        try:
+            while True:
+                fh.write(block)
+                fh.flush()
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+    return ballast
+
+
+def _profile_times(run_dir: Path) -> np.ndarray:
+    """Read run.h5 in a fresh process (its writer is gone): the time of every profile row."""
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        assert json.loads(f.attrs["case"])["name"] == "disk"
+        return f["profiles/time"][()]
+
+
+def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case_file, tmp_path):
+    disk = tmp_path / "disk"
+    if not mount_tmpfs(disk, "size=24m"):
+        pytest.skip("cannot mount a tmpfs here: see test_file_size_limit_ends_the_run_cleanly")
+    try:
+        run_dir = disk / "run"
+        proc = bedload(str(case_file), "--out", str(run_dir))
+        wait_for_log(run_dir, "checkpoint at t = 0.100000 s", proc)
+        ballast = _fill(disk)
+        code, _, err = finish(proc, timeout=180)
+        assert code == 5, err[-3000:]
+        assert "Traceback" not in err and "Segmentation" not in err, err[-3000:]
+        lines = error_lines(err)
+        assert len(lines) == 1, err[-3000:]
+        assert lines[0].startswith(f"bedload: error: cannot write {run_dir}/"), lines[0]
+        assert "No space left on device" in lines[0]
+        assert f"continue with: bedload run --resume {run_dir}" in lines[0]
+        # everything up to the checkpoint at 0.1 s (flushed and fsynced before it) is there
+        times = _profile_times(run_dir)
+        assert np.all(np.diff(times) > 0) and np.sum(times <= 0.1 + 1e-9) >= 10, times
+
+        ballast.unlink()
+        code, resumed, err = finish(bedload("--resume", str(run_dir)), timeout=300)
+        assert code == 0, err[-3000:]
+        assert resumed["stop_reason"] == "stop_time"
+        times = _profile_times(run_dir)
+        assert np.allclose(np.diff(times), 0.01) and times[-1] == pytest.approx(0.45)
+    finally:
+        unmount(disk)
+
+
+def test_file_size_limit_ends_the_run_cleanly(case_file, tmp_path):
+    """RLIMIT_FSIZE (``ulimit -f``) of 4 MiB: run.h5 cannot reserve its first 8 MiB, and the
+    run stops at once with the file and the cause (EFBIG) instead of an HDF5 failure later."""
+    limit = 4 * 2 ** 20
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    run_dir = tmp_path / "limited"
+    code, _, err = finish(bedload(str(case_file), "--out", str(run_dir), preexec_fn=limit_file_size), timeout=180)
+    assert code == 5, err[-3000:]
+    assert error_lines(err) and error_lines(err)[0].startswith(f"bedload: error: cannot write {run_dir}/run.h5: "
+                                                               "File too large"), err[-3000:]
+    assert "Traceback" not in err
+    with h5py.File(run_dir / "run.h5", "r"):
+        pass
+
+
+# -- an HDF5 write cut off by SIGKILL -----------------------------------------------------------
+WRITER = """
+import sys
+import numpy as np
+from coupling.driver.output import RunFile
+
+f = RunFile(sys.argv[1], flush_every=1e9)
+f.h5.attrs["case"] = "{}"
+rng = np.random.default_rng(1)
+for i in range(10 ** 6):
+    f.append("profiles", {"time": float(i), "U": np.full(200, float(i))})
+    f.write_particles(i, float(i), {"x": rng.random(20000), "ids": np.arange(20000)})
+    if i % 3 == 2:
+        f.flush()
+        print(i + 1, flush=True)
+"""
+
+
+def test_sigkill_during_hdf5_writes_leaves_everything_flushed_readable(tmp_path):
+    """A writer that does nothing but append rows and particle snapshots to run.h5 and
+    flush every third row is killed at five moments; each time the file opens and holds
+    every row (and snapshot) flushed before the kill, intact."""
+    rng = np.random.default_rng(7)
+    for trial in range(5):
+        path = tmp_path / f"run{trial}.h5"
+        proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True,
+                                cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert proc.stdout.readline().strip() == "3"  # a first flush is done
+        time.sleep(rng.uniform(0.1, 0.8))
+        proc.send_signal(signal.SIGKILL)
+        out, _ = proc.communicate()
+        flushed = int(out.split()[-1]) if out.split() else 3
+        with h5py.File(path, "r") as f:
+            times = f["profiles/time"][()]
+            assert times.size >= flushed
+            assert np.array_equal(times[:flushed], np.arange(flushed))
+            assert np.array_equal(f["profiles/U"][:flushed], np.repeat(np.arange(flushed), 200).reshape(-1, 200))
+            for i in range(flushed):
+                assert np.array_equal(f[f"snapshots/particles/{i:06d}/ids"][()], np.arange(20000))
