@@ -170,9 +170,10 @@ def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case
 
 
 def test_file_size_limit_ends_the_run_cleanly(case_file, tmp_path):
-    """RLIMIT_FSIZE (``ulimit -f``) of 4 MiB: run.h5 cannot reserve its first 8 MiB, and the
-    run stops at once with the file and the cause (EFBIG) instead of an HDF5 failure later."""
-    limit = 4 * 2 ** 20
+    """RLIMIT_FSIZE (``ulimit -f``) of 384 KiB, which run.h5 outgrows at about t = 0.2 s
+    (it ends at about 700 KiB; the other files stay below 150 KiB): the run stops with the
+    file and the cause (EFBIG) and a readable run.h5, instead of an HDF5 failure."""
+    limit = 384 * 2 ** 10
 
     def limit_file_size():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
@@ -180,11 +181,13 @@ def test_file_size_limit_ends_the_run_cleanly(case_file, tmp_path):
     run_dir = tmp_path / "limited"
     code, _, err = finish(bedload(str(case_file), "--out", str(run_dir), preexec_fn=limit_file_size), timeout=180)
     assert code == 5, err[-3000:]
-    assert error_lines(err) and error_lines(err)[0].startswith(f"bedload: error: cannot write {run_dir}/run.h5: "
-                                                               "File too large"), err[-3000:]
-    assert "Traceback" not in err
-    with h5py.File(run_dir / "run.h5", "r"):
-        pass
+    lines = error_lines(err)
+    assert len(lines) == 1 and lines[0].startswith(f"bedload: error: cannot write {run_dir}/run.h5: "
+                                                   "File too large"), err[-3000:]
+    assert "Traceback" not in err and "Segmentation" not in err
+    times = _profile_times(run_dir)
+    assert np.all(np.diff(times) > 0) and np.sum(times <= 0.1 + 1e-9) >= 10, times
+    assert (run_dir / "run.h5").stat().st_size <= limit
 
 
 # -- an HDF5 write cut off by SIGKILL -----------------------------------------------------------

@@ -30,10 +30,12 @@ end of the file (``fallocate`` with ``FALLOC_FL_KEEP_SIZE``: the blocks are the 
 its size is unchanged, and HDF5's writes into them cannot fail for want of space). The
 reservation runs ahead in steps of ``RESERVE_STEP`` and at least four times the bytes of
 the write (raw data, whole chunks, plus ``METADATA_SLACK`` for HDF5's own records); when
-it cannot be made (no space, a quota, a file-size limit) the write is refused with an
-``OutputError`` naming the file and the cause, and the file keeps everything up to the
-last write. ``close`` gives the unused reservation back. On a file system without
-``fallocate`` the free space (``statvfs``) is checked instead. The file is written in the oldest HDF5 format that holds it (the
+it cannot be made (no space, a quota) the write is refused with an ``OutputError``
+naming the file and the cause, and the file keeps everything up to the last write.
+``close`` gives the unused reservation back. On a file system without ``fallocate`` the
+free space (``statvfs``) is checked instead. A file-size limit (``ulimit -f``,
+RLIMIT_FSIZE) does not apply to reserved blocks, so it is checked against the file's
+end before every write as well. The file is written in the oldest HDF5 format that holds it (the
 default ``libver``): the newer superblock of ``libver="latest"`` records "open for
 writing" in the file, and a file left so by a killed process cannot be opened again
 without ``h5clear``. On resume (``coupling.driver.checkpoint``) the rows written after the
@@ -46,6 +48,7 @@ import ctypes
 import errno
 import json
 import os
+import resource
 import time as wallclock
 from pathlib import Path
 
@@ -55,6 +58,7 @@ import numpy as np
 
 RESERVE_STEP = 8 * 2 ** 20  # [bytes] disk space reserved past the end of run.h5 at a time
 METADATA_SLACK = 2 ** 20  # [bytes] allowance for HDF5's own records in one write
+LIMIT_SLACK = 2 ** 16  # [bytes] the same, against a file-size limit (counted as written)
 
 
 # errno values that mean "this machine cannot take the output" (not a bug of the program)
@@ -128,6 +132,8 @@ class RunFile:
         self._last_flush = wallclock.monotonic()
         self._reserved = 0
         self._failed = False
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        self._size_limit = float("inf") if limit == resource.RLIM_INFINITY else limit
         self._make_room(0)
 
     # -- disk space ----------------------------------------------------------------
@@ -137,6 +143,9 @@ class RunFile:
         if self._failed:
             raise OutputError(self.path, "an earlier write failed")
         end = self.h5.id.get_filesize()
+        if end + nbytes + LIMIT_SLACK > self._size_limit:  # a reservation does not count against it
+            raise OutputError(self.path, f"{os.strerror(errno.EFBIG)} (errno {errno.EFBIG}; the file-size limit "
+                                         f"of this process, ulimit -f, is {self._size_limit} bytes)", errno.EFBIG)
         if end + 2 * (nbytes + METADATA_SLACK) <= self._reserved:
             return
         target = end + max(RESERVE_STEP, 4 * (nbytes + METADATA_SLACK))
