@@ -3,8 +3,9 @@ run, and an HDF5 write cut off by SIGKILL.
 
 The tests run as root, for whom permission bits do not apply: an unwritable directory is
 a path under a regular file, or a read-only tmpfs mount; a full disk is a small tmpfs
-that the test fills while the run goes on (another program filling the disk), or, where
-mounting is not allowed, a file-size limit (RLIMIT_FSIZE) on the run.
+that the test fills while the run goes on (another program filling the disk); a
+file-size limit (RLIMIT_FSIZE) is tested on run.h5's writer alone (MPI_Init, which every
+run calls, already fails under a limit of a few hundred KiB).
 """
 
 from __future__ import annotations
@@ -141,7 +142,7 @@ def _profile_times(run_dir: Path) -> np.ndarray:
 def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case_file, tmp_path):
     disk = tmp_path / "disk"
     if not mount_tmpfs(disk, "size=24m"):
-        pytest.skip("cannot mount a tmpfs here: see test_file_size_limit_ends_the_run_cleanly")
+        pytest.skip("cannot mount a tmpfs here (not root, or no CAP_SYS_ADMIN); RunFile under a file-size limit: test_file_size_limit_stops_run_h5_writes_cleanly")
     try:
         run_dir = disk / "run"
         proc = bedload(str(case_file), "--out", str(run_dir))
@@ -169,25 +170,48 @@ def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case
         unmount(disk)
 
 
-def test_file_size_limit_ends_the_run_cleanly(case_file, tmp_path):
-    """RLIMIT_FSIZE (``ulimit -f``) of 384 KiB, which run.h5 outgrows at about t = 0.2 s
-    (it ends at about 700 KiB; the other files stay below 150 KiB): the run stops with the
-    file and the cause (EFBIG) and a readable run.h5, instead of an HDF5 failure."""
+LIMITED_WRITER = """
+import sys
+import numpy as np
+from coupling.driver.output import OutputError, RunFile
+
+f = RunFile(sys.argv[1])
+f.h5.attrs["case"] = "{}"
+written = 0
+try:
+    for i in range(10 ** 6):
+        f.append("profiles", {"time": float(i), "U": np.full(200, float(i))})
+        written = i + 1
+except OutputError as exc:
+    print(written)
+    print(exc)
+f.close()
+"""
+
+
+def test_file_size_limit_stops_run_h5_writes_cleanly(tmp_path):
+    """RLIMIT_FSIZE (``ulimit -f``) of 384 KiB on a process appending rows to run.h5
+    through RunFile (no engine: MPI_Init itself fails under so small a limit): the writes
+    stop with an OutputError naming the file and EFBIG, before HDF5 meets a failed write;
+    the file closes, stays under the limit and holds every row written before."""
     limit = 384 * 2 ** 10
 
     def limit_file_size():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    run_dir = tmp_path / "limited"
-    code, _, err = finish(bedload(str(case_file), "--out", str(run_dir), preexec_fn=limit_file_size), timeout=180)
-    assert code == 5, err[-3000:]
-    lines = error_lines(err)
-    assert len(lines) == 1 and lines[0].startswith(f"bedload: error: cannot write {run_dir}/run.h5: "
-                                                   "File too large"), err[-3000:]
-    assert "Traceback" not in err and "Segmentation" not in err
-    times = _profile_times(run_dir)
-    assert np.all(np.diff(times) > 0) and np.sum(times <= 0.1 + 1e-9) >= 10, times
-    assert (run_dir / "run.h5").stat().st_size <= limit
+    path = tmp_path / "run.h5"
+    done = subprocess.run([sys.executable, "-c", LIMITED_WRITER, str(path)], capture_output=True, text=True,
+                          cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), preexec_fn=limit_file_size,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    written, message = done.stdout.splitlines()
+    assert message.startswith(f"cannot write {path}: File too large (errno 27"), message
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
+    assert path.stat().st_size <= limit
+    with h5py.File(path, "r") as f:
+        times = f["profiles/time"][()]
+        # each row is 200 + 1 doubles: the limit holds a few hundred of them
+        assert int(written) > 100 and np.array_equal(times, np.arange(int(written)))
 
 
 # -- an HDF5 write cut off by SIGKILL -----------------------------------------------------------
