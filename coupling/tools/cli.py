@@ -1,10 +1,13 @@
 """The ``bedload`` command line.
 
 Subcommands: run, cases, report, verify, clearwater, bench, doctor. A user mistake (a
-bad setting, a missing file, an existing run directory) ends with exit code 2 and one
-message, never a traceback; a run stopped by a guard ends with exit code 3 and its
-reason; a failure of the engine is reported with its ERROR line and the command that
-caused it.
+bad setting, a missing file, an existing run directory, one that cannot be written) ends
+with exit code 2 and one message, never a traceback; a run stopped by a guard ends with
+exit code 3 and its reason; a run whose engine or one of whose ranks died ends with exit
+code 4, reported by the supervising process with the rank, its ERROR line or signal and
+the command that caused it; a run whose output could not be written (a full disk) ends
+with exit code 5, naming the file and the cause. Under mpirun, a rank that fails stops
+every rank (``MPI_Abort``).
 """
 
 from __future__ import annotations
