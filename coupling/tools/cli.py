@@ -183,16 +183,19 @@ def supervise(command: list[str], out: Path, env: dict | None = None, ranks: int
 
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        # wait for the child to end without reaping it: until it is reaped its pid, and so
+        # the id of its process group (process_group=0), cannot be taken by another process
+        os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOWAIT)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever of the run is left in the child's group
+        except (ProcessLookupError, PermissionError):
+            pass
         code = proc.wait()
         if report is not None:
             report.wait()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)  # the group is the child's own (process_group=0)
-        except (ProcessLookupError, PermissionError):
-            pass
     if code in _REPORTED:
         return code
     failure = report.first_failure() if report is not None else None
