@@ -185,6 +185,7 @@ def killed(case_file):
 
 
 def test_sigkill_of_one_rank_stops_the_whole_run_with_a_message(killed):
+    print(f"the run ended {killed['took']:.2f} s after SIGKILL of rank 1")
     assert killed["took"] < STOP_WITHIN, f"the run took {killed['took']:.1f} s to stop"
     assert killed["code"] == 4, killed["err"][-3000:]
     message = [line for line in killed["err"].splitlines() if line.startswith("bedload: error:")]
@@ -248,6 +249,7 @@ def test_engine_error_on_one_rank_is_reported_with_its_error_line(case_file, tmp
     raised_at = time.monotonic()
     code, _, err = finish(proc, timeout=120)
     took = time.monotonic() - raised_at
+    print(f"the run ended {took:.2f} s after rank 1 was made to fail")
     assert took < STOP_WITHIN, f"the run took {took:.1f} s to stop"
     assert code == 4, err[-3000:]
     message = [line for line in err.splitlines() if line.startswith("bedload: error:")]

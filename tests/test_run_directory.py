@@ -139,6 +139,7 @@ def _profile_times(run_dir: Path) -> np.ndarray:
         return f["profiles/time"][()]
 
 
+@pytest.mark.slow
 def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case_file, tmp_path):
     disk = tmp_path / "disk"
     if not mount_tmpfs(disk, "size=24m"):
