@@ -256,6 +256,6 @@ def test_engine_error_on_one_rank_is_reported_with_its_error_line(case_file, tmp
     assert len(message) == 1, err[-3000:]
     assert "the DEM engine stopped rank 1 of 2: ERROR on proc 1: Divide by 0 in variable formula" in message[0]
     # the line came from rank 1's own screen file, where LIGGGHTS wrote it before MPI_Abort
-    assert "ERROR on proc 1: Divide by 0" in (run_dir / "liggghts.screen.1").read_text()
+    assert "ERROR on proc 1: Divide by 0" in (run_dir / "liggghts.screen.1").read_text(errors="replace")
     assert "checkpoint at t = 0.100 s" in message[0]
     assert_nothing_left(run_dir)
