@@ -24,7 +24,7 @@ ranks (``Error::all``) is written to the log file; one raised on a single rank
 lost, because LIGGGHTS gives ranks other than 0 no screen at all when ``-screen``
 is set and its own screen file is block-buffered. So every rank gets a screen file
 of its own, ``<log stem>.screen.<rank>``, opened here line-buffered and handed to
-the engine (``_Instance``): the ERROR line is on disk before ``MPI_Abort``
+the engine (``_InstanceHead``): the ERROR line is on disk before ``MPI_Abort``
 (``last_error``, ``last_error_in``).
 """
 
@@ -137,6 +137,7 @@ _ATOM_FIELDS: dict[str, tuple[type, int | None]] = {
     "image": (ctypes.c_int, None),
 }
 
+
 class _InstanceHead(ctypes.Structure):
     """The leading data members of ``class LAMMPS`` (``/usr/include/liggghts/lammps.h`` of
     LIGGGHTS 3.8, no virtual functions, so the handle points at ``memory``): fourteen
@@ -152,17 +153,23 @@ class _InstanceHead(ctypes.Structure):
 _IOLBF = 1  # glibc's line-buffering mode for setvbuf
 
 
+_libc_cache: list[ctypes.CDLL] = []
+
+
 def _libc() -> ctypes.CDLL:
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.fopen.argtypes = [ctypes.c_char_p, ctypes.c_char_p]
-    libc.fopen.restype = ctypes.c_void_p
-    libc.fclose.argtypes = [ctypes.c_void_p]
-    libc.fflush.argtypes = [ctypes.c_void_p]
-    libc.setvbuf.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_size_t]
-    libc.fileno.argtypes = [ctypes.c_void_p]
-    libc.rewind.argtypes = [ctypes.c_void_p]
-    libc.rewind.restype = None
-    return libc
+    """The C library, with the stdio prototypes the screen files need (declared once)."""
+    if not _libc_cache:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.fopen.argtypes = [ctypes.c_char_p, ctypes.c_char_p]
+        libc.fopen.restype = ctypes.c_void_p
+        libc.fclose.argtypes = [ctypes.c_void_p]
+        libc.fflush.argtypes = [ctypes.c_void_p]
+        libc.setvbuf.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_size_t]
+        libc.fileno.argtypes = [ctypes.c_void_p]
+        libc.rewind.argtypes = [ctypes.c_void_p]
+        libc.rewind.restype = None
+        _libc_cache.append(libc)
+    return _libc_cache[0]
 
 
 # Global quantities understood by lammps_extract_global of this version, and their C types.
@@ -239,7 +246,7 @@ class Liggghts:
         on rank 0 ``infile`` is the C library's ``stdin`` (no ``-in`` switch), on the other
         ranks it and ``screen`` are NULL; with a communicator, ``world`` is its handle."""
         head = _InstanceHead.from_address(self.handle.value)
-        stdin = ctypes.c_void_p.in_dll(ctypes.CDLL(None), "stdin").value
+        stdin = ctypes.c_void_p.in_dll(_libc(), "stdin").value
         expected_infile = stdin if self.rank == 0 else None
         if head.infile != expected_infile or (self.rank > 0 and head.screen is not None):
             return None
