@@ -108,7 +108,8 @@ def test_run_directory_on_a_read_only_file_system_is_a_user_error(case_file, tmp
     if not mount_tmpfs(ro, "size=1m,ro"):
         pytest.skip("cannot mount a tmpfs here (not root, or no CAP_SYS_ADMIN)")
     try:
-        for args in ((str(case_file), "--out", str(ro / "run")), (str(case_file), "--out", str(ro), "--force")):
+        for args in ((str(case_file), "--out", str(ro / "run")), (str(case_file), "--out", str(ro), "--force"),
+                     ("--resume", str(ro))):
             code, _, err = finish(bedload(*args), timeout=60)
             assert code == 2, err
             assert len(error_lines(err)) == 1 and "Read-only file system" in err and "Traceback" not in err, err
