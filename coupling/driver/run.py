@@ -25,6 +25,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import shutil
 import signal
 import time as wallclock
@@ -41,7 +42,7 @@ from coupling.config.sediment import transport_number
 from coupling.config.settings import BedKind
 from coupling.coupler import Coupler
 from coupling.driver.checkpoint import CHECKPOINT_DIR, read_checkpoint, write_checkpoint
-from coupling.driver.output import RunFile, write_json_atomic
+from coupling.driver.output import DISK_ERRORS, OutputError, RunFile, output_error, write_json_atomic
 from coupling.driver.simulation import IterationInterval, Simulation, StopRun, TimeInterval, WallTimeInterval
 from coupling.driver.statistics import ParticleStatistics
 from coupling.driver.supply import SupplyController, initial_grain_count
@@ -122,10 +123,11 @@ class Run:
                 raise RunDirectoryExists(f"run directory {str(self.out)!r} exists; use --force to overwrite "
                                          "or --out to choose another")
             self.out.mkdir(parents=True, exist_ok=True)
-            for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log", "liggghts.log.screen"):
+            for stale in ("summary.json", "run.h5", "journal.in", "liggghts.log"):
                 (self.out / stale).unlink(missing_ok=True)
-            for stale in self.out.glob("liggghts.log.[0-9]*"):
-                stale.unlink(missing_ok=True)
+            for pattern in ("liggghts.log.[0-9]*", "liggghts.screen.[0-9]*"):
+                for stale in self.out.glob(pattern):
+                    stale.unlink(missing_ok=True)
             shutil.rmtree(self.out / CHECKPOINT_DIR, ignore_errors=True)
         if comm is not None:
             comm.Barrier()
@@ -378,6 +380,18 @@ class Run:
         except KeyboardInterrupt:
             reason = "interrupted by SIGINT"
             raise
+        except OSError as exc:
+            if not isinstance(exc, OutputError) and exc.errno not in DISK_ERRORS:
+                self._failure = exc
+                raise
+            failure = self._failure = output_error(exc.filename or self.out, exc)
+            reason = f"output failed: {failure}"
+            if failure is exc:
+                raise
+            raise failure from exc
+        except BaseException as exc:
+            self._failure = exc
+            raise
         finally:
             summary = self._finish(reason, t_wall, self._bar)
             for s, handler in previous.items():
@@ -416,6 +430,14 @@ class Run:
             if pending:
                 raise StopRun(f"interrupted by {pending}")
         sim.add_callback(end_of_interval, IterationInterval(1), "end_of_interval")
+        fault = _engine_error_injection()
+        if fault is not None:
+            rank, at = fault
+
+            def inject(s):
+                if self.coupler.time >= at - 1e-12:
+                    raise_engine_error_on_rank(self.lmp, rank)
+            sim.add_callback(inject, IterationInterval(1), "test_engine_error")
         if bar is not None:
             def show(s):
                 bar.n = round(self.coupler.time, 6)
@@ -459,28 +481,45 @@ class Run:
                             "snapshots/fluid": int(self.file.rows("snapshots/fluid")),
                             "particles": int(self.snapshot_index)},
             }
-        write_checkpoint(self.out, c.dem, state, comm=self.comm)
+        try:
+            write_checkpoint(self.out, c.dem, state, comm=self.comm)
+        except OSError as exc:
+            raise output_error(exc.filename or self.out / CHECKPOINT_DIR, exc) from exc
         c.dem.resetup()
         self.last_checkpoint_time = c.time
         log.info("checkpoint at t = %.6f s", c.time)
 
     def _finish(self, reason: str, t_wall: float, bar) -> dict:
+        """Statistics, summary and files at the end of the run (collective). After an
+        exception (``_failure``) a parallel run does no collective work -- the other ranks
+        are not at the same point, and would wait for this one forever -- and nothing
+        written here may hide the exception: rank 0 closes the files it can and the CLI
+        stops all ranks."""
         if getattr(self, "_finished", None) is not None:
             return self._finished
-        stats = self.stats.reduced(self.comm) if hasattr(self, "stats") else {}
-        summary = self._summary(stats, reason, self._wall_before + wallclock.monotonic() - t_wall) if hasattr(
-            self, "coupler") else {
-            "stop_reason": reason}
+        failed = getattr(self, "_failure", None) is not None
+        collective = self.comm is None or not failed
+        stats = self.stats.reduced(self.comm) if hasattr(self, "stats") and collective else {}
+        if hasattr(self, "coupler") and collective:
+            summary = self._summary(stats, reason, self._wall_before + wallclock.monotonic() - t_wall)
+        else:
+            summary = {"stop_reason": reason}
         if self.rank == 0:
             if bar is not None:
                 bar.n = round(self.coupler.time, 6) if hasattr(self, "coupler") else 0
                 bar.close()
-            if getattr(self, "file", None) is not None:
-                try:
-                    self.file.write_statistics(stats, self.controller.history)
-                finally:
-                    self.file.close()
-            write_json_atomic(self.out / "summary.json", summary)
+            try:
+                if getattr(self, "file", None) is not None:
+                    try:
+                        if collective:
+                            self.file.write_statistics(stats, self.controller.history)
+                    finally:
+                        self.file.close()
+                write_json_atomic(self.out / "summary.json", summary)
+            except OutputError as exc:
+                if not failed:
+                    raise
+                log.warning("after the failure, %s", exc)
         if hasattr(self, "coupler"):
             self.coupler.close()
         if hasattr(self, "lmp"):
@@ -527,6 +566,51 @@ class Run:
             "seed": case.run.seed,
             "ranks": 1 if self.comm is None else self.comm.Get_size(),
         }
+
+
+ENGINE_ERROR_INJECTION = "BEDLOAD_TEST_ENGINE_ERROR"
+
+
+def _engine_error_injection() -> tuple[int, float] | None:
+    """``BEDLOAD_TEST_ENGINE_ERROR=RANK:TIME`` (tests only; an environment variable, which a
+    case file cannot set): at the first interval ending at or after TIME [s] of simulated
+    time, ``raise_engine_error_on_rank(lmp, RANK)``. Anything but an integer and a number
+    is ignored with a warning."""
+    value = os.environ.get(ENGINE_ERROR_INJECTION)
+    if not value:
+        return None
+    try:
+        rank, at = value.split(":")
+        return int(rank), float(at)
+    except ValueError:
+        log.warning("%s=%r ignored: expected RANK:TIME", ENGINE_ERROR_INJECTION, value)
+        return None
+
+
+def raise_engine_error_on_rank(lmp: Liggghts, rank: int) -> None:
+    """Make LIGGGHTS fail on ``rank`` alone, through its own error path (collective).
+
+    Every rank sends the same, well-formed commands: an atom-style variable ``1/(id - K)``,
+    with K the id of an atom that ``rank`` owns, written by a dump at a setup run. Each rank
+    evaluates it over its own atoms; only the owner of atom K divides by zero, and LIGGGHTS
+    stops that rank with ``Error::one`` ("ERROR on proc RANK: Divide by 0 in variable
+    formula"), which writes to the rank's screen alone and calls ``MPI_Abort``. This is the
+    kind of error the supervisor must report: one rank's data, not the commands, is at fault.
+    """
+    comm = lmp.comm
+    if comm is not None and not 0 <= rank < comm.Get_size():
+        log.warning("%s names rank %d of %d: no engine error raised", ENGINE_ERROR_INJECTION, rank, comm.Get_size())
+        return
+    ids = lmp.atom_array("id")
+    mine = int(ids[0]) if lmp.rank == rank and len(ids) else -1
+    target = mine if comm is None else comm.bcast(mine, root=rank)
+    if target < 0:
+        log.warning("no atom on rank %d: no engine error raised", rank)
+        return
+    log.warning("raising an engine error on rank %d (%s, tests only)", rank, ENGINE_ERROR_INJECTION)
+    lmp.command(f"variable bedload_fault atom 1.0/(id-{target})")
+    lmp.command("dump bedload_fault all custom 1 /dev/null id v_bedload_fault")
+    lmp.command("run 0 pre yes post no")
 
 
 def _keep_previous_log(path: Path) -> None:

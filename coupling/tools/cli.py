@@ -1,10 +1,13 @@
 """The ``bedload`` command line.
 
 Subcommands: run, cases, report, verify, clearwater, bench, doctor. A user mistake (a
-bad setting, a missing file, an existing run directory) ends with exit code 2 and one
-message, never a traceback; a run stopped by a guard ends with exit code 3 and its
-reason; a failure of the engine is reported with its ERROR line and the command that
-caused it.
+bad setting, a missing file, an existing run directory, one that cannot be written) ends
+with exit code 2 and one message, never a traceback; a run stopped by a guard ends with
+exit code 3 and its reason; a run whose engine or one of whose ranks died ends with exit
+code 4, reported by the supervising process with the rank, its ERROR line or signal and
+the command that caused it; a run whose output could not be written (a full disk) ends
+with exit code 5, naming the file and the cause. Under mpirun, a rank that fails stops
+every rank (``MPI_Abort``).
 
 ``--allow-engine-commands`` (run, check) lifts the allow-list of the case's LIGGGHTS
 commands (``coupling.config.engine_commands``) for this invocation only.
@@ -17,13 +20,15 @@ import contextlib
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from coupling.config.engine_commands import unrestricted_engine_commands
 from coupling.config.settings import BedKind
-from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun
+from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun, world_rank
 
 EXIT_USAGE = 2
 EXIT_STOPPED = 3
@@ -70,10 +75,13 @@ def _toml_dump(data: dict) -> str:
 # -- run -----------------------------------------------------------------------------------
 SUPERVISED = "BEDLOAD_SUPERVISED"
 EXIT_ENGINE = 4
+EXIT_OUTPUT = 5
+# exit codes a run reports itself (its message is printed already): the supervisor adds nothing
+_REPORTED = (0, EXIT_USAGE, EXIT_STOPPED, EXIT_OUTPUT, 130)
 
 
 def _set_parent_death_signal() -> None:
-    """In the child: die with the supervisor (Linux prctl PR_SET_PDEATHSIG = SIGKILL)."""
+    """In a child: die with the parent (Linux prctl PR_SET_PDEATHSIG = SIGKILL)."""
     import ctypes
     import signal
 
@@ -83,20 +91,94 @@ def _set_parent_death_signal() -> None:
         pass
 
 
-def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
-    """Run ``command`` (the run itself) in a child process and report an engine failure.
+class LauncherReport:
+    """What mpirun writes on standard error, passed on as it comes, except its framed
+    notices (blocks between lines of dashes), which are kept: the supervisor reads from
+    them which rank died and how, and reports that in one line instead.
+
+    Open MPI 4 phrases them (verified on this machine) as "process rank 1 with PID ...
+    exited on signal 9 (Killed)", "MPI_ABORT was invoked on rank 1 in communicator
+    MPI_COMM_WORLD with errorcode 1" and "Process name: [[...,0],1] Exit code: 1".
+    """
+
+    _PATTERNS = (
+        (re.compile(r"process rank (\d+) with PID \d+ on node \S+ exited on signal (\d+)"), "signal"),
+        (re.compile(r"MPI_ABORT was invoked on rank (\d+) in communicator \S+\s+with errorcode (\d+)"), "abort"),
+        (re.compile(r"Process name: \[\[\d+,\d+\],(\d+)\]\s+Exit code:\s+(\d+)"), "exit"),
+    )
+
+    def __init__(self, stream, sink):
+        self.stream, self.sink = stream, sink
+        self.notices: list[str] = []
+        self._thread = threading.Thread(target=self._pump, name="mpirun-stderr", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        pending, notice = b"", None
+        fd = self.stream.fileno()
+        while True:
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            for line in lines:
+                framing = len(line.strip()) >= 20 and set(line.strip()) == {ord("-")}
+                if notice is None and framing:
+                    notice = []
+                elif notice is not None and framing:
+                    self.notices.append(b"\n".join(notice).decode(errors="replace"))
+                    notice = None
+                elif notice is not None:
+                    notice.append(line)
+                else:
+                    self._write(line + b"\n")
+            if notice is None and b"\r" in pending:  # a progress bar redraws without a newline
+                head, _, pending = pending.rpartition(b"\r")
+                self._write(head + b"\r")
+        if notice:
+            self.notices.append(b"\n".join(notice).decode(errors="replace"))
+        if pending:
+            self._write(pending)
+
+    def _write(self, data: bytes) -> None:
+        self.sink.write(data)
+        self.sink.flush()
+
+    def wait(self) -> None:
+        self._thread.join()
+
+    def first_failure(self) -> dict | None:
+        """The first rank the notices name as having died: {rank, how, value} with how one of
+        "signal", "abort" (MPI_Abort with an error code) or "exit" (a non-zero exit code)."""
+        for notice in self.notices:
+            for pattern, how in self._PATTERNS:
+                m = pattern.search(notice)
+                if m:
+                    return {"rank": int(m.group(1)), "how": how, "value": int(m.group(2))}
+        return None
+
+
+def supervise(command: list[str], out: Path, env: dict | None = None, ranks: int = 1) -> int:
+    """Run ``command`` (the run itself, or mpirun starting it on ``ranks`` ranks) in a child
+    process and report how it ended if it died.
 
     A LIGGGHTS ERROR ends the process that holds the engine (no exception reaches Python),
     so the run happens in a child: when it dies without a summary, this process names the
-    ERROR line of the engine's log and the last command of the journal. SIGINT and SIGTERM
-    are passed on (once) to the child, which checkpoints and stops; the child dies with its
-    supervisor.
+    rank that died, the cause (its signal, or the engine's ERROR line from the log or that
+    rank's screen file), the last command of the journal and the last checkpoint. SIGINT
+    and SIGTERM are passed on (once) to the child, which checkpoints and stops; the child
+    (and, under mpirun, every rank) dies with its supervisor, and whatever is left of the
+    child's process group when it ends is killed.
     """
     import signal
 
     child_env = dict(env or os.environ)
     child_env[SUPERVISED] = "1"
-    proc = subprocess.Popen(command, env=child_env, process_group=0, preexec_fn=_set_parent_death_signal)
+    launcher = ranks > 1
+    proc = subprocess.Popen(command, env=child_env, process_group=0, preexec_fn=_set_parent_death_signal,
+                            stderr=subprocess.PIPE if launcher else None)
+    report = LauncherReport(proc.stderr, sys.stderr.buffer) if launcher else None
 
     def forward(signum, frame):
         try:
@@ -106,37 +188,88 @@ def supervise(command: list[str], out: Path, env: dict | None = None) -> int:
 
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        # wait for the child to end without reaping it: until it is reaped its pid, and so
+        # the id of its process group (process_group=0), cannot be taken by another process
+        os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOWAIT)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever of the run is left in the child's group
+        except (ProcessLookupError, PermissionError):
+            pass
         code = proc.wait()
+        if report is not None:
+            report.wait()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-    if code in (0, EXIT_USAGE, EXIT_STOPPED, 130):
+    if code in _REPORTED:
         return code
-    print(f"bedload: error: {engine_failure(out, code)}", file=sys.stderr)
+    failure = report.first_failure() if report is not None else None
+    if failure is None and code < 0:
+        failure = {"rank": None, "how": "signal", "value": -code}
+    print(f"bedload: error: {engine_failure(out, code, failure, ranks)}", file=sys.stderr)
+    if report is not None and failure is None:
+        for notice in report.notices:  # unexplained: show what mpirun said
+            print(notice, file=sys.stderr)
     return EXIT_ENGINE
 
 
-def engine_failure(out: Path, code: int) -> str:
-    """What the run directory tells of a run that died (engine ERROR line, last command)."""
+def _signal_name(number: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def engine_failure(out: Path, code: int, failure: dict | None = None, ranks: int = 1) -> str:
+    """One line on a run that died: which rank and why (its signal, or the engine's ERROR
+    line: from ``liggghts.log`` for an error raised on all ranks, from the rank's screen
+    file ``liggghts.screen.N`` for one raised on rank N alone), the last command of the
+    journal (rank 0's), the last checkpoint and how to continue from it."""
     from coupling.engine.liggghts import last_error_in
 
-    error = None
-    for name in ("liggghts.log", "liggghts.log.screen"):
-        error = error or last_error_in(out / name)
-    last = None
+    screens = sorted(out.glob("liggghts.screen.[0-9]*"), key=lambda p: int(p.suffix[1:]))
+    one_rank = [(int(p.suffix[1:]), e) for p in screens if (e := last_error_in(p)) and e.startswith("ERROR on proc")]
+    all_ranks = last_error_in(out / "liggghts.log")
+    who = "the run" if ranks == 1 else "the run on {} ranks".format(ranks)
+    if failure is not None and failure["rank"] is not None and ranks > 1:
+        who = f"rank {failure['rank']} of {ranks}"
+    if one_rank:
+        rank, error = one_rank[0]
+        who = "the run" if ranks == 1 else f"rank {rank} of {ranks}"
+        message = f"the DEM engine stopped {who}: {error}"
+    elif all_ranks:
+        message = f"the DEM engine stopped {who}: {all_ranks}"
+    elif failure is not None and failure["how"] == "signal":
+        message = f"{who} was killed by {_signal_name(failure['value'])} (signal {failure['value']})"
+    elif failure is not None:
+        message = f"{who} ended with exit code {failure['value']} without an engine message"
+    else:
+        message = f"{who} died (exit code {code}) without an engine message"
+    if ranks > 1 and failure is not None:
+        message += "; mpirun stopped the other ranks"
     journal = out / "journal.in"
     if journal.is_file():
-        lines = [line for line in journal.read_text(errors="replace").splitlines() if line.strip()]
-        last = lines[-1] if lines else None
-    how = f"exit code {code}" if code >= 0 else f"signal {-code}"
-    if error:
-        message = f"the DEM engine stopped the run ({how}): {error}"
-    else:
-        message = (f"the run died ({how}) without an engine message (an error raised on one rank is "
-                   "written nowhere, or the process was killed)")
-    if last:
-        message += f"; last LIGGGHTS command: {last!r}"
-    return message + f". Logs: {out}/liggghts.log, {out}/run.log"
+        lines = [line for line in journal.read_text(errors="replace").splitlines()
+                 if line.strip() and not line.startswith("#")]
+        if lines:
+            message += f"; last LIGGGHTS command: {lines[-1]!r}"
+    checkpoint = _last_checkpoint_time(out)
+    if checkpoint is not None:
+        resume = f"bedload run --resume {out}" + (f" --ranks {ranks}" if ranks > 1 else "")
+        message += f"; last checkpoint at t = {checkpoint:.3f} s, continue with: {resume}"
+    return message + f". Logs: {out}/run.log, {out}/liggghts.log"
+
+
+def _last_checkpoint_time(out: Path) -> float | None:
+    """Simulated time of the last checkpoint the run logged (``run.log``), if any."""
+    try:
+        text = (out / "run.log").read_text(errors="replace")
+    except OSError:
+        return None
+    times = re.findall(r"checkpoint at t = ([0-9.]+) s", text)
+    return float(times[-1]) if times else None
 
 
 def _case_and_run_directory(args):
@@ -164,28 +297,67 @@ def _refuse_existing(out: Path, force: bool) -> None:
         raise UserError(f"run directory {str(out)!r} exists; use --force to overwrite or --out to choose another")
 
 
+def _writable_directory(out: Path, option: str, create: bool = True) -> None:
+    """Make sure the run directory ``out`` (given with ``option``) exists, or can be made,
+    and takes files: a user mistake (exit 2) otherwise, named with the cause."""
+    probe = out / ".bedload-write-test"
+    try:
+        if create:
+            out.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        cause = exc.strerror or str(exc)
+        raise UserError(f"{option} {str(out)!r}: cannot write the run directory there ({cause}); "
+                        "give a directory you can write to") from None
+
+
+def _output_failed(exc, run, out: Path) -> int:
+    """A file of the run directory could not be written: one line with the file, the cause,
+    where the run stopped and how to continue; every rank is stopped."""
+    from coupling.tools.common import world_size
+
+    if world_rank() == 0:
+        where = f" at t = {run.coupler.time:.3f} s" if run is not None and hasattr(run, "coupler") else ""
+        message = f"bedload: error: {exc}; the run stopped{where}"
+        checkpoint = getattr(run, "last_checkpoint_time", None)
+        if checkpoint is not None:
+            ranks = f" --ranks {world_size()}" if world_size() > 1 else ""
+            message += (f"; its last checkpoint (t = {checkpoint:.3f} s) is complete: make room, then continue "
+                        f"with: bedload run --resume {out}{ranks}")
+        print(message, file=sys.stderr)
+    return _stop_all_ranks(EXIT_OUTPUT)
+
+
 def cmd_run(args) -> int:
     if args.ranks and args.ranks > 1 and not under_mpirun():
         return _launch_mpi(args.ranks, args)
+    if under_mpirun():
+        _set_parent_death_signal()  # a rank must not outlive mpirun
     from coupling.config.case import ConfigError
+    from coupling.driver.output import OutputError
     from coupling.driver.run import Run, RunDirectoryExists
 
     supervise_here = not os.environ.get(SUPERVISED) and not under_mpirun()
     if args.resume:
         if supervise_here:
+            if Path(args.resume).is_dir():
+                _writable_directory(Path(args.resume), "--resume", create=False)
             return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], Path(args.resume))
         return _resume_run(args)
     case, out = _case_and_run_directory(args)
     if supervise_here:
         _refuse_existing(out, args.force)
+        _writable_directory(out, "--out")
         return supervise([sys.executable, "-m", "coupling", *sys.argv[1:]], out)
     comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
     if rank == 0:
         _refuse_existing(out, args.force)
-        out.mkdir(parents=True, exist_ok=True)
+        _writable_directory(out, "--out")
         (out / "run.log").unlink(missing_ok=True)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
+    run = None
     try:
         from coupling.driver.guards import preflight
         for warning in preflight(case):
@@ -197,6 +369,8 @@ def cmd_run(args) -> int:
         raise UserError(str(exc)) from None
     except ConfigError as exc:
         raise UserError(str(exc)) from None
+    except OutputError as exc:
+        return _output_failed(exc, run, out)
     return _report_run(args, summary, out, rank, run)
 
 
@@ -218,6 +392,7 @@ def _resume_run(args) -> int:
     """``bedload run --resume DIR``: continue the run of DIR from its last checkpoint."""
     from coupling.config.case import ConfigError
     from coupling.driver.checkpoint import CheckpointFormatError, NoCheckpoint, read_checkpoint
+    from coupling.driver.output import OutputError
     from coupling.driver.run import Run
 
     given = [name for name, value in (("a case", args.case), ("--model", args.model), ("--sim-time", args.sim_time),
@@ -242,11 +417,16 @@ def _resume_run(args) -> int:
             raise UserError(f"the run in {str(out)!r} is complete (summary.json says stop_time); nothing to resume")
     comm = mpi_comm()
     rank = 0 if comm is None else comm.Get_rank()
+    if rank == 0:
+        _writable_directory(out, "--resume", create=False)
     _log_to(out / "run.log" if rank == 0 else None, quiet=args.json)
     log.info("resuming %s from t = %.6f s", out, state["time"])
+    run = None
     try:
         run = Run.resume(out, comm=comm, progress=not args.no_progress, command=" ".join(sys.argv))
         summary = run.execute()
+    except OutputError as exc:
+        return _output_failed(exc, run, out)
     except (ConfigError, ValueError, NoCheckpoint) as exc:
         raise UserError(f"cannot resume {str(out)!r}: {exc}") from None
     return _report_run(args, summary, out, rank, run)
@@ -292,7 +472,19 @@ def _launch_mpi(ranks: int, args) -> int:
     else:
         _, out = _case_and_run_directory(args)
         _refuse_existing(out, args.force)
-    return supervise(cmd, out, env=mpi_env())
+    return supervise(cmd, out, env=mpi_env(), ranks=ranks)
+
+
+class _RunLogHandler(logging.FileHandler):
+    """``run.log``: when it cannot be written (a full disk), say so once on standard error
+    and stop writing it, instead of logging's traceback per record; the run goes on until
+    an output it needs fails."""
+
+    def handleError(self, record) -> None:
+        exc = sys.exc_info()[1]
+        print(f"bedload: warning: cannot write {self.baseFilename}: "
+              f"{getattr(exc, 'strerror', None) or exc}; the run log stops here", file=sys.stderr)
+        logging.getLogger().removeHandler(self)
 
 
 def _log_to(path: Path | None, quiet: bool) -> None:
@@ -300,7 +492,7 @@ def _log_to(path: Path | None, quiet: bool) -> None:
     root.setLevel(logging.INFO)
     fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
     if path is not None:
-        fh = logging.FileHandler(path)
+        fh = _RunLogHandler(path)
         fh.setFormatter(fmt)
         root.addHandler(fh)
     sh = logging.StreamHandler(sys.stderr)
@@ -488,11 +680,31 @@ def main(argv: list[str] | None = None) -> int:
         with unrestricted:
             return args.func(args)
     except UserError as exc:
-        print(f"bedload: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        if world_rank() == 0:
+            print(f"bedload: error: {exc}", file=sys.stderr)
+        return _stop_all_ranks(EXIT_USAGE)
     except KeyboardInterrupt:
-        print("bedload: interrupted; results written so far are kept", file=sys.stderr)
-        return 130
+        if world_rank() == 0:
+            print("bedload: interrupted; results written so far are kept", file=sys.stderr)
+        return _stop_all_ranks(130)
+    except Exception:
+        if not under_mpirun():
+            raise
+        import traceback
+        traceback.print_exc()
+        return _stop_all_ranks(1)
+
+
+def _stop_all_ranks(code: int) -> int:
+    """Under mpirun, end every rank now with ``code`` (``MPI_Abort``): a rank that merely
+    returned would wait in ``MPI_Finalize`` for ranks that wait in a collective for it.
+    Outside mpirun, return ``code``."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    if under_mpirun() and mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        mpi.COMM_WORLD.Abort(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -34,15 +34,24 @@ def resolve_case(spec: str | None):
         return load_case(p)
 
 
-def world_size() -> int:
-    """Number of ranks mpirun started (1 outside mpirun; a singleton MPI init leaves
-    variables such as PMIX_RANK behind that must not count)."""
-    for key in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
+def _launch_variable(keys: tuple[str, ...], default: int) -> int:
+    for key in keys:
         try:
             return int(os.environ[key])
         except (KeyError, ValueError):
             continue
-    return 1
+    return default
+
+
+def world_size() -> int:
+    """Number of ranks mpirun started (1 outside mpirun; a singleton MPI init leaves
+    variables such as PMIX_RANK behind that must not count)."""
+    return _launch_variable(("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"), 1)
+
+
+def world_rank() -> int:
+    """This process's rank under mpirun (0 outside it)."""
+    return _launch_variable(("OMPI_COMM_WORLD_RANK", "PMI_RANK"), 0)
 
 
 def under_mpirun() -> bool:
