@@ -228,14 +228,28 @@ def test_resumed_run_completes_and_is_indistinguishable_from_the_uninterrupted_o
             assert set(a["snapshots/particles"][name]["ids"][()]) == set(b["snapshots/particles"][name]["ids"][()])
 
 
+def test_first_record_after_resume_agrees_to_round_off(killed, straight):
+    """The first profile record after the checkpoint (10 intervals later) agrees with the
+    uninterrupted run to 1e-6 relative in U_mean and the U profile: a state lost at the
+    checkpoint shows at once (the eddies of grains that changed rank without their held ids
+    gave 2e-5), while round-off differences of the resumed engine setup (measured: about
+    1e-8 after 10 intervals) stay far below the bound."""
+    straight_dir, _ = straight
+    with h5py.File(straight_dir / "run.h5", "r") as a, h5py.File(killed["run_dir"] / "run.h5", "r") as b:
+        t = a["profiles/time"][()]
+        first = int(np.flatnonzero(t > 0.15 + 1e-9)[0])
+        for name in ("U_mean", "U"):
+            x, y = a["profiles"][name][()][first], b["profiles"][name][()][first]
+            assert np.max(np.abs(x - y)) <= 1e-6 * np.max(np.abs(x)), (name, np.max(np.abs(x - y)))
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "2-rank resume is not bit-exact (two uninterrupted 2-rank runs are: MPI reductions over "
-    "2 ranks are deterministic). The first profile record after the checkpoint already differs "
-    "(U_mean by 2e-5): the coupler hands a grain's eddy memory to the rank it migrates to "
-    "using the ids the rank held at the last interval (Coupler.sample), which the checkpoint "
-    "does not hold, so grains moved by write_restart's exchange lose their eddies on resume. "
-    "Keeping those ids in Coupler.state_dict (tried) brings the first difference to 1e-8; "
-    "the rest is not found yet."))
+    "2 ranks are deterministic). The ids whose eddies are handed over are part of the "
+    "checkpoint now (Coupler.held_ids; without them the first record after the checkpoint "
+    "differed by 2e-5 in U_mean); what remains starts at round-off (see "
+    "test_first_record_after_resume_agrees_to_round_off) and grows in the chaotic DEM; its "
+    "source is not found yet."))
 def test_resumed_run_is_bit_exact(killed, straight):
     got, want = numbers(killed["resumed"]), numbers(straight[1])
     assert {k: (v, want[k]) for k, v in got.items() if v != want[k]} == {}

@@ -153,6 +153,9 @@ class Coupler:
         self.intervals = 0
         self.exchange = Exchange(np.zeros(2), np.zeros(2))
         self.sample: GrainSample | None = None
+        # ids of the grains this rank held at the last interval: whose eddies to hand over
+        # (MPI); part of the checkpoint, or a resumed run loses the eddies of the first movers
+        self.held_ids = np.zeros(0, dtype=np.int64)
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
         self.field_cache = FluidFieldCache(self.grid, self.flow, self.flow_config.constants.kappa, self.rough_wall)
@@ -244,9 +247,10 @@ class Coupler:
 
     def _hand_over_eddies(self, ids: np.ndarray) -> None:
         """The held eddies of grains that moved to another rank go with them (collective)."""
-        previous = self.sample.ids if self.sample is not None else np.zeros(0, dtype=np.int64)
+        previous = self.held_ids
         top = max(int(ids.max()) if len(ids) else 0, int(previous.max()) if len(previous) else 0)
         hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
+        self.held_ids = np.array(ids, dtype=np.int64)
 
     def _drag(self, grains: _Grains, at: dict, u_f: np.ndarray, v_f: np.ndarray) -> _Drag:
         """Step 3: the drag to hold over the interval, and the impulse it gives."""
@@ -422,7 +426,8 @@ class Coupler:
                     key: float(budget[key]) for key in ("wall", "particles", "start", "t0")}},
                 "grains_lost": int(self.grain_count.lost),
                 "expected_mobile": None if self.grain_count.expected is None else int(self.grain_count.expected),
-                "prev_velocity": self.non_drag.velocity.copy(), "prev_seen": self.non_drag.seen.copy()}
+                "prev_velocity": self.non_drag.velocity.copy(), "prev_seen": self.non_drag.seen.copy(),
+                "held_ids": self.held_ids.copy()}
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from a ``state_dict`` of the same case (the keys it writes, no others)."""
@@ -448,6 +453,7 @@ class Coupler:
         self.grain_count.lost = int(state["grains_lost"])
         self.non_drag.velocity = np.array(state["prev_velocity"])
         self.non_drag.seen = np.array(state["prev_seen"])
+        self.held_ids = np.array(state["held_ids"], dtype=np.int64)
         expected = state["expected_mobile"]
         self.grain_count.expected = None if expected is None else int(expected)
 
