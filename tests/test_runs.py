@@ -80,7 +80,10 @@ def test_short_run_of_case_S1(tmp_path, model):
     # 10 % in case S1): the measured phase must carry the supply within it. The one allowed
     # exception is the controller's verdict that the flow cannot carry the supply (the
     # collision model at the flume conditions, see the README): then the transport must be
-    # short of the target by more than the tolerance, or the verdict is wrong.
+    # short of the target by more than the tolerance, or the verdict is wrong. Measured:
+    # saltation q_s = 0.956 of the target (converged at 10 s, 136 grains). With the controller
+    # aiming 25 % high (a deliberately wrong target) the saltation run ends capacity-limited
+    # at 0.85 of the target and fails here; the former 0.3-3x range passed it.
     tolerance = load_case(ROOT / "cases" / "S1.toml").supply.tolerance
     assert tolerance == 0.1
     if s["spinup_capacity_limited"]:
