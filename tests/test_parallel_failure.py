@@ -233,7 +233,7 @@ def test_first_record_after_resume_agrees_to_round_off(killed, straight):
     uninterrupted run to 1e-6 relative in U_mean and the U profile: a state lost at the
     checkpoint shows at once (the eddies of grains that changed rank without their held ids
     gave 2e-5), while round-off differences of the resumed engine setup (measured: about
-    1e-8 after 10 intervals) stay far below the bound."""
+    3e-8 relative in U after 10 intervals, growing to 1e-6 by 50) stay below the bound."""
     straight_dir, _ = straight
     with h5py.File(straight_dir / "run.h5", "r") as a, h5py.File(killed["run_dir"] / "run.h5", "r") as b:
         t = a["profiles/time"][()]
