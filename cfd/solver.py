@@ -150,7 +150,8 @@ class FlowModel:
         self._state = state
 
     def state_dict(self) -> dict:
-        """Copies of the state fields and time, for a checkpoint."""
+        """Copies of the state fields and time, for a checkpoint (plain data: float arrays
+        ``U``, ``V``, ``k``, ``eps``, ``P`` and the float ``time``)."""
         return self._state.to_dict()
 
     def load_state_dict(self, data: dict) -> None:

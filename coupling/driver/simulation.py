@@ -119,7 +119,7 @@ class Simulation:
 
     def state_dict(self) -> dict:
         """Iteration count, start time and the state of every schedule that has one."""
-        return {"iteration": self.iteration, "start_time": self.start_time,
+        return {"iteration": int(self.iteration), "start_time": float(self.start_time),
                 "schedules": {cb.name: cb.schedule.state_dict() for cb in self.callbacks
                               if hasattr(cb.schedule, "state_dict")}}
 
@@ -128,7 +128,7 @@ class Simulation:
         self.iteration = int(state["iteration"])
         self._resumed_start = float(state["start_time"])
         for cb in self.callbacks:
-            if cb.name in state["schedules"]:
+            if hasattr(cb.schedule, "load_state_dict"):
                 cb.schedule.load_state_dict(state["schedules"][cb.name])
 
     def run(self) -> str:

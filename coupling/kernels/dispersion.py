@@ -306,7 +306,8 @@ class EddyDispersion:
         dict
             ``ids`` (int64, ids with a draw), ``r_u``, ``r_2``,
             ``remaining_lifetime`` (float64, copies) and ``bit_generator``
-            (the dict of ``Generator.bit_generator.state``).
+            (the dict of ``Generator.bit_generator.state``: numpy's PCG64 state,
+            str and int only, so a checkpoint stores it as plain data).
         """
         ids = np.flatnonzero(self._seen).astype(np.int64)
         return {
