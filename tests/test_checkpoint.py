@@ -11,16 +11,15 @@ resumable directory.
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+
+from tests.processes import bedload_run, finish, wait_for_log
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,27 +45,7 @@ checkpoint_every = 0.5
 
 
 def bedload(*args, **kw):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kw)
-
-
-def finish(proc, timeout=300):
-    out, err = proc.communicate(timeout=timeout)
-    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
-    return proc.returncode, summary, err
-
-
-def wait_for_log(run_dir: Path, text: str, proc, timeout=120.0) -> None:
-    deadline = time.monotonic() + timeout
-    log = run_dir / "run.log"
-    while time.monotonic() < deadline:
-        if log.exists() and text in log.read_text():
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
-        time.sleep(0.05)
-    raise AssertionError(f"{text!r} did not appear in {log}")
+    return bedload_run(*args, **kw)
 
 
 def numbers(summary: dict, prefix: str = "") -> dict:

@@ -30,12 +30,9 @@ indistinguishable, with the bound stated in
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -44,62 +41,26 @@ import pytest
 
 h5py = pytest.importorskip("h5py")
 
+from tests.processes import bedload_run, child_environment, finish, small_saltation_case, wait_for_log  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = [pytest.mark.mpi, pytest.mark.slow,
               pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not installed")]
 
-CASE = """
-name = "rank-failure"
-[domain]
-length_x = 0.05
-width = 0.03
-[particles]
-model = "saltation"
-[supply]
-initial_grains = 30
-control = false
-max_spinup = 0.05
-min_spinup = 0.0
-[run]
-sim_time = 0.15
-[output]
-profile_every = 0.01
-snapshot_every = 0.05
-checkpoint_every = 0.05
-"""
+CASE = small_saltation_case("rank-failure", 0.15)
 STOP_WITHIN = 30.0  # [s] of wall time from the failure to the end of the whole run
 
 
 def _env(**extra) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    env.pop("BEDLOAD_TEST_ENGINE_ERROR", None)
-    env.update(extra)
+    env = child_environment(**extra)
+    if "BEDLOAD_TEST_ENGINE_ERROR" not in extra:
+        env.pop("BEDLOAD_TEST_ENGINE_ERROR", None)
     return env
 
 
-def bedload(*args, env=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            env=env or _env())
-
-
-def finish(proc, timeout=300):
-    out, err = proc.communicate(timeout=timeout)
-    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
-    return proc.returncode, summary, err
-
-
-def wait_for_log(run_dir: Path, text: str, proc, timeout=240.0) -> None:
-    deadline = time.monotonic() + timeout
-    log = run_dir / "run.log"
-    while time.monotonic() < deadline:
-        if log.exists() and text in log.read_text():
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
-        time.sleep(0.05)
-    raise AssertionError(f"{text!r} did not appear in {log}")
+def bedload(*args, env=None):
+    return bedload_run(*args, env=env or _env())
 
 
 def processes_of(run_dir: Path) -> dict[int, int | None]:
@@ -164,7 +125,7 @@ def killed(case_file):
     what happened, for the tests below."""
     run_dir = case_file.parent / "killed"
     proc = bedload(str(case_file), "--ranks", "2", "--out", str(run_dir))
-    wait_for_log(run_dir, "checkpoint at t = 0.150000 s", proc)
+    wait_for_log(run_dir, "checkpoint at t = 0.150000 s", proc, timeout=240.0)
     time.sleep(0.3)  # somewhere in the intervals after the checkpoint
     ranks = {rank: pid for pid, rank in processes_of(run_dir).items() if rank is not None}
     assert sorted(ranks) == [0, 1], ranks
@@ -259,7 +220,7 @@ def test_engine_error_on_one_rank_is_reported_with_its_error_line(case_file, tmp
     run_dir = tmp_path / "engine-error"
     proc = bedload(str(case_file), "--ranks", "2", "--out", str(run_dir),
                    env=_env(BEDLOAD_TEST_ENGINE_ERROR="1:0.1"))
-    wait_for_log(run_dir, "raising an engine error on rank 1", proc)
+    wait_for_log(run_dir, "raising an engine error on rank 1", proc, timeout=240.0)
     raised_at = time.monotonic()
     code, _, err = finish(proc, timeout=120)
     took = time.monotonic() - raised_at

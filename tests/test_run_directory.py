@@ -24,51 +24,15 @@ import h5py
 import numpy as np
 import pytest
 
+from tests.processes import bedload_run, finish, small_saltation_case, wait_for_log
+
 ROOT = Path(__file__).resolve().parents[1]
 
-CASE = """
-name = "disk"
-[domain]
-length_x = 0.05
-width = 0.03
-[particles]
-model = "saltation"
-[supply]
-initial_grains = 30
-control = false
-max_spinup = 0.05
-min_spinup = 0.0
-[run]
-sim_time = 0.4
-[output]
-profile_every = 0.01
-snapshot_every = 0.05
-checkpoint_every = 0.05
-"""
+CASE = small_saltation_case("disk", 0.4)
 
 
 def bedload(*args, preexec_fn=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "coupling", "run", *args, "--no-progress", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT)), preexec_fn=preexec_fn)
-
-
-def finish(proc, timeout=300):
-    out, err = proc.communicate(timeout=timeout)
-    summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else None
-    return proc.returncode, summary, err
-
-
-def wait_for_log(run_dir: Path, text: str, proc, timeout=180.0) -> None:
-    deadline = time.monotonic() + timeout
-    log = run_dir / "run.log"
-    while time.monotonic() < deadline:
-        if log.exists() and text in log.read_text(errors="replace"):
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
-        time.sleep(0.05)
-    raise AssertionError(f"{text!r} did not appear in {log}")
+    return bedload_run(*args, preexec_fn=preexec_fn)
 
 
 def mount_tmpfs(where: Path, options: str) -> bool:
@@ -148,7 +112,7 @@ def test_full_disk_ends_the_run_with_the_file_and_the_cause_then_it_resumes(case
     try:
         run_dir = disk / "run"
         proc = bedload(str(case_file), "--out", str(run_dir))
-        wait_for_log(run_dir, "checkpoint at t = 0.100000 s", proc)
+        wait_for_log(run_dir, "checkpoint at t = 0.100000 s", proc, timeout=180.0)
         ballast = _fill(disk)
         code, _, err = finish(proc, timeout=180)
         assert code == 5, err[-3000:]
