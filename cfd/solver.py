@@ -1,14 +1,32 @@
 """Transient and steady solver of the vertically two-dimensional k-epsilon flow.
 
-Equations (DESIGN section 3; Launder & Spalding 1974), Gamma = nu + nu_t:
+Equations (DESIGN section 3; Launder & Spalding 1974), the volume-averaged form
+with the fluid fraction alpha = 1 - C (C of the sources, frozen over a step),
+Gamma = nu + nu_t, forces per unit mixture volume:
 
     dU/dx + dV/dy = 0
-    DU/Dt = g sin(theta) - (1/rho) dP/dx + d/dx(2 Gamma dU/dx) + d/dy(Gamma (dU/dy + dV/dx))
-            + F_x/(rho (1 - C))
-    DV/Dt = -(1/rho) dP/dy + d/dx(Gamma (dU/dy + dV/dx)) + d/dy(2 Gamma dV/dy) + F_y/(rho (1 - C))
+    alpha DU/Dt = alpha g sin(theta) - alpha (1/rho) dP/dx + d/dx(2 alpha Gamma dU/dx)
+                  + d/dy(alpha Gamma (dU/dy + dV/dx)) + F_x/rho + K (U_p - U)/rho
+    alpha DV/Dt = -alpha (1/rho) dP/dy + d/dx(alpha Gamma (dU/dy + dV/dx)) + d/dy(2 alpha Gamma dV/dy)
+                  + F_y/rho + K (V_p - V)/rho
 
-and the k and eps equations of :mod:`cfd.kepsilon`, with the wall and
-surface conditions of :mod:`cfd.boundary`; x is periodic.
+(nx = 1: alpha dU/dt = alpha g sin(theta) + d/dy(alpha Gamma dU/dy) + F_x/rho + K (U_p - U)/rho),
+and the k and eps equations of :mod:`cfd.kepsilon` in the same form,
+
+    alpha dk/dt   = d/dy(alpha (nu + nu_t/sigma_k) dk/dy) + alpha (P_k + G - eps) + S_k
+    alpha deps/dt = d/dy(alpha (nu + nu_t/sigma_eps) deps/dy)
+                    + alpha (eps/k)(C_1eps P_k + C_3eps G - C_2eps eps) + (eps/k) S_k,
+
+with the wall and surface conditions of :mod:`cfd.boundary` (the wall flux
+times the fluid fraction of the wall cell); x is periodic. The particle force
+is not divided by alpha; with C = 0 and K = 0 every term is that of clear
+water, bit for bit (every alpha is 1.0, every K term adds 0.0). The drag
+K (U_p - U) is implicit in U (Sources: K >= 0, the cell's drag coefficient),
+so that K dt/(rho alpha) >> 1 inside a deposit is stable; the force the
+equations applied is returned by :meth:`FlowModel.advance_with_exchange`.
+With nx > 1 the projection keeps div(u) = 0 (not div(alpha u) = 0, which
+needs a variable-coefficient Poisson solver): exact for layers whose alpha
+does not vary along x, as with ``coupling.x_average_sources``.
 
 One step of length dt (finite volumes on the staggered grid of
 :mod:`cfd.state`):
@@ -65,7 +83,7 @@ from cfd.linalg import PoissonSolver, solve_tridiagonal
 from cfd.operators import (centre_spacing, divergence, inverse_square_cell_mean_ratio,
                            log_mean_interior_y_faces, power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
                            upwind_advection_cells, upwind_advection_u, upwind_advection_v)
-from cfd.state import FlowState, Sources
+from cfd.state import AppliedExchange, FlowState, Sources
 
 logger = logging.getLogger(__name__)
 
@@ -184,10 +202,24 @@ class FlowModel:
     def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
         """Advance the flow by one step of ``dt`` [s] under ``sources`` (clear water if None).
 
-        Returns the new state, which is also ``self.state``. With nx = 1 the
-        bed-normal force F_y is balanced by the (hydrostatic) pressure and
-        does not enter; with nx > 1 a dt above :meth:`stable_time_step` is
-        logged as a warning (the explicit terms may then blow up).
+        Returns the new state, which is also ``self.state``; the particle force
+        the step applied is :attr:`applied_exchange` (see :meth:`advance_with_exchange`).
+        """
+        return self.advance_with_exchange(dt, sources)[0]
+
+    def advance_with_exchange(self, dt: float, sources: Sources | None = None
+                              ) -> tuple[FlowState, AppliedExchange]:
+        """Advance the flow by one step of ``dt`` [s]; the new state and the particle force applied.
+
+        The volume-averaged equations (module docstring) with the fluid
+        fraction alpha = 1 - C of ``sources`` frozen over the step. The drag
+        K (U_p - U) is implicit in U (and in V when nx > 1): the returned
+        :class:`~cfd.state.AppliedExchange` holds the force the equations
+        applied, from their own terms, and the velocity the implicit term used.
+        With nx = 1 the bed-normal force is balanced by the (hydrostatic)
+        pressure and does not enter; with nx > 1 a dt above
+        :meth:`stable_time_step` is logged as a warning (the explicit terms may
+        then blow up).
         """
         if not dt > 0.0:
             raise ValueError(f"dt = {dt!r} is not allowed: must be > 0 s")
@@ -206,99 +238,127 @@ class FlowModel:
 
         nu_t = eddy_viscosity(s.k, s.eps, c)
         gamma = nu + nu_t
-        fluid_fraction = 1.0 - sources.C
-        f_x = sources.F_x / (rho * fluid_fraction)
+        fraction = 1.0 - sources.C                      # alpha at the cells
+        fraction_u = to_x_faces(fraction)               # alpha at the x-faces
+        fraction_corner = to_interior_y_faces(fraction_u)
+        f_x = sources.F_x / rho
+        drag_u = to_x_faces(sources.K) / rho            # K/rho at the x-faces [1/s]
+        pull_u = to_x_faces(sources.K * sources.U_p) / rho
 
-        # 1. momentum predictor
+        # 1. momentum predictor: alpha dU/dt = alpha g sin(theta) + d/dy(alpha Gamma dU/dy) + F/rho + K (U_p - U)/rho
         gamma_corner = log_mean_interior_y_faces(to_x_faces(gamma))  # (ny - 1, nx)
         u_star_old = self.wall_shear_velocity(s.U[0])
         c_wall = boundary.wall_drag_coefficient(s.U[0], u_star_old)
-        explicit_u = cfg.gravity * cfg.slope + to_x_faces(f_x)
+        explicit_u = fraction_u * (cfg.gravity * cfg.slope) + to_x_faces(f_x) + pull_u
         if self._two_d:
             V_in = s.V[1:-1]
             dvdx = (V_in - shift_x(V_in, -1)) / dx  # interior corners
-            tau_xx = 2.0 * gamma * (shift_x(s.U, 1) - s.U) / dx
+            tau_xx = 2.0 * fraction * gamma * (shift_x(s.U, 1) - s.U) / dx
             flux = np.zeros((ny + 1, grid.nx))
-            flux[1:-1] = gamma_corner * dvdx
-            explicit_u = (explicit_u - (s.P - shift_x(s.P, -1)) / (rho * dx)
+            flux[1:-1] = fraction_corner * gamma_corner * dvdx
+            explicit_u = (explicit_u + fraction_u * (-(s.P - shift_x(s.P, -1)) / (rho * dx)
+                                                     - upwind_advection_u(grid, s.U, s.V))
                           + (tau_xx - shift_x(tau_xx, -1)) / dx
-                          + (flux[1:] - flux[:-1]) / dy
-                          - upwind_advection_u(grid, s.U, s.V))
-        alpha = dt * gamma_corner / dyc
-        lower, diag, upper = self._diffusion_rows(alpha, dy)
-        diag[0] += dt * c_wall / dy[0, 0]
-        U_new = solve_tridiagonal(lower, diag, upper, s.U + dt * explicit_u)
+                          + (flux[1:] - flux[:-1]) / dy)
+        alpha = dt * fraction_corner * gamma_corner / dyc
+        lower, diag, upper = self._diffusion_rows(alpha, dy, fraction_u)
+        diag[0] += dt * c_wall * fraction_u[0] / dy[0, 0]
+        diag += dt * drag_u
+        U_new = solve_tridiagonal(lower, diag, upper, fraction_u * s.U + dt * explicit_u)
+        U_drag = U_new
+        force_y = np.zeros((ny, grid.nx))
+        V_drag = np.zeros((ny, grid.nx))
 
         if self._two_d:
-            f_y = sources.F_y / (rho * fluid_fraction)
-            tau_xy = gamma_corner * ((s.U[1:] - s.U[:-1]) / dyc + dvdx)
-            explicit_v = (-(s.P[1:] - s.P[:-1]) / (rho * dyc) + to_interior_y_faces(f_y)
-                          + (shift_x(tau_xy, 1) - tau_xy) / dx
-                          - upwind_advection_v(grid, s.U, s.V))
-            beta = dt * 2.0 * gamma / dy  # (ny, nx) at the cells
-            diag_v = 1.0 + (beta[1:] + beta[:-1]) / dyc
+            # y-face values weighted with the cell heights, so that the face sums equal the
+            # cell sums (the halves at the bottom and the lid go to the walls)
+            dy_cells = dy * np.ones((1, grid.nx))
+            to_v = lambda cells: 0.5 * (cells[1:] * dy_cells[1:] + cells[:-1] * dy_cells[:-1]) / dyc  # noqa: E731
+            fraction_v = to_v(fraction)
+            drag_v = to_v(sources.K) / rho
+            pull_v = to_v(sources.K * sources.V_p) / rho
+            tau_xy = fraction_corner * gamma_corner * ((s.U[1:] - s.U[:-1]) / dyc + dvdx)
+            explicit_v = (fraction_v * (-(s.P[1:] - s.P[:-1]) / (rho * dyc) - upwind_advection_v(grid, s.U, s.V))
+                          + to_v(sources.F_y / rho) + pull_v
+                          + (shift_x(tau_xy, 1) - tau_xy) / dx)
+            beta = dt * 2.0 * fraction * gamma / dy  # (ny, nx) at the cells
+            diag_v = fraction_v + (beta[1:] + beta[:-1]) / dyc + dt * drag_v
             V_star = solve_tridiagonal(-beta[:-1] / dyc, diag_v, -beta[1:] / dyc,
-                                       V_in + dt * explicit_v)
+                                       fraction_v * V_in + dt * explicit_v)
             V_new = np.zeros_like(s.V)
             V_new[1:-1] = V_star
-            # 2. projection
+            U_drag = U_new
+            V_drag = 0.5 * (V_new[1:] + V_new[:-1])
+            force_y = sources.F_y + sources.K * (sources.V_p - V_drag)
+            # 2. projection (onto div(u) = 0; exact for the fluid fraction of a uniform layer)
             phi = self._poisson.solve(divergence(grid, U_new, V_new) / dt)
             U_new = U_new - dt * (phi - shift_x(phi, -1)) / dx
             V_new[1:-1] -= dt * (phi[1:] - phi[:-1]) / dyc
             P_new = s.P + rho * phi
         else:
             V_new, P_new = s.V, s.P
+        force_x = rho * (to_x_faces(f_x) + pull_u - drag_u * U_drag)
+        exchange = AppliedExchange(force_x=force_x, force_y=force_y,
+                                   U_drag=0.5 * (U_drag + shift_x(U_drag, 1)), V_drag=V_drag, dt=dt)
 
-        # 3. turbulence
+        # 3. turbulence: alpha dk/dt = d/dy(alpha D dk/dy) + alpha (P_k + G - eps) + S_k (and eps alike)
         u_star = self.wall_shear_velocity(U_new[0])
         P_k = shear_production(grid, U_new, V_new, nu_t, nu, u_star * np.abs(u_star))
         G = buoyant_production(grid, sources.C, nu_t, cfg)
-        k_exp, k_imp, e_exp, e_imp = turbulence_source_split(s.k, s.eps, P_k, G, sources.S_k, c)
+        k_exp, k_imp, e_exp, e_imp = turbulence_source_split(s.k, s.eps, P_k, G, sources.S_k / fraction, c)
         e_exp = e_exp * self._eps_source_weight
         e_imp = e_imp * self._eps_source_weight
         k_wall, eps_wall = boundary.wall_turbulence(u_star, self._y1, c)
         k_wall = np.maximum(k_wall, K_FLOOR)
         k_new = self._scalar_step(s.k, nu_t, c.sigma_k, k_exp, k_imp, dt, U_new, V_new,
-                                  bottom_value=k_wall, top_value=None)
+                                  bottom_value=k_wall, top_value=None, fraction=fraction)
         if cfg.surface == "damped":
             eps_top = boundary.surface_dissipation(s.k[-1], cfg.depth, c)
         else:
             eps_top = None
         eps_wall = np.maximum(eps_wall, c.C_mu**0.75 * k_wall**1.5 / self._length_max)
         eps_new = self._scalar_step(s.eps, nu_t, c.sigma_eps, e_exp, e_imp, dt, U_new, V_new,
-                                    bottom_value=eps_wall, top_value=eps_top, power_law=True)
+                                    bottom_value=eps_wall, top_value=eps_top, power_law=True,
+                                    fraction=fraction)
         k_new = np.maximum(k_new, K_FLOOR)
         eps_new = np.maximum(eps_new, np.maximum(EPS_FLOOR, c.C_mu**0.75 * k_new**1.5 / self._length_max))
 
         self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=s.time + dt)
-        return self._state
+        self.applied_exchange = exchange
+        return self._state, exchange
 
     @staticmethod
-    def _diffusion_rows(alpha: np.ndarray, dy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows of (phi - dt d/dy(D d phi/dy)) with zero flux at both ends; alpha = dt D/dyc at interior faces."""
+    def _diffusion_rows(alpha: np.ndarray, dy: np.ndarray, inertia: np.ndarray | float = 1.0
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows of (a phi - dt d/dy(D d phi/dy)) with zero flux at both ends; alpha = dt D/dyc at
+        interior faces, a = ``inertia`` at the cells (the fluid fraction)."""
         ny = dy.shape[0]
         nx = alpha.shape[1]
         below = np.zeros((ny, nx))
         above = np.zeros((ny, nx))
         below[1:] = alpha
         above[:-1] = alpha
-        return -below / dy, 1.0 + (below + above) / dy, -above / dy
+        return -below / dy, inertia + (below + above) / dy, -above / dy
 
     def _scalar_step(self, phi: np.ndarray, nu_t: np.ndarray, sigma: float, explicit: np.ndarray,
                      implicit: np.ndarray, dt: float, U: np.ndarray, V: np.ndarray,
                      bottom_value: np.ndarray, top_value: np.ndarray | None,
-                     power_law: bool = False) -> np.ndarray:
-        """One step of a k or eps equation; Dirichlet ``bottom_value`` in the first cell,
-        ``top_value`` at the lid face (None: zero flux); ``power_law`` takes the y-gradients
-        at the faces from a power-law reconstruction (used for eps)."""
+                     power_law: bool = False, fraction: np.ndarray | None = None) -> np.ndarray:
+        """One step of a k or eps equation in the volume-averaged form, every term times the
+        fluid fraction ``fraction`` (the particle source comes divided by it in ``explicit`` and
+        ``implicit``); Dirichlet ``bottom_value`` in the first cell, ``top_value`` at the lid
+        face (None: zero flux); ``power_law`` takes the y-gradients at the faces from a
+        power-law reconstruction (used for eps)."""
         nu = self.config.viscosity
         dy, dyc, dx = self._dy, self._dyc, self.grid.dx
-        rhs = phi + dt * explicit
+        if fraction is None:
+            fraction = np.ones_like(phi)
+        rhs = fraction * phi + dt * (fraction * explicit)
         if self._two_d:
-            diff_x = nu + to_x_faces(nu_t) / sigma
+            diff_x = to_x_faces(fraction) * (nu + to_x_faces(nu_t) / sigma)
             flux_x = diff_x * (phi - shift_x(phi, -1)) / dx
             rhs = rhs + dt * ((shift_x(flux_x, 1) - flux_x) / dx
-                              - upwind_advection_cells(self.grid, U, V, phi))
+                              - fraction * upwind_advection_cells(self.grid, U, V, phi))
         if power_law:
             # The power-law gradient is the gradient at the face, so it takes the
             # diffusivity at the face: nu_t interpolated linearly to the face height
@@ -311,11 +371,12 @@ class FlowModel:
                      * power_law_gradient_weight(self._heights, self._face_heights, phi))
         else:
             alpha = dt * (nu + to_interior_y_faces(nu_t) / sigma) / dyc
-        lower, diag, upper = self._diffusion_rows(alpha, dy)
-        diag += dt * implicit
+        alpha = alpha * to_interior_y_faces(fraction)
+        lower, diag, upper = self._diffusion_rows(alpha, dy, fraction)
+        diag += dt * (fraction * implicit)
         if top_value is not None:
             half = self.grid.depth - self.grid.y_centres[-1]
-            coef = dt * (nu + nu_t[-1] / sigma) / (half * dy[-1, 0])
+            coef = dt * fraction[-1] * (nu + nu_t[-1] / sigma) / (half * dy[-1, 0])
             diag[-1] += coef
             rhs[-1] += coef * top_value
         diag[0] = 1.0

@@ -14,14 +14,22 @@ The grid is staggered (a MAC grid, Harlow & Welch 1965), x periodic:
 
 With nx = 1 the U column is the velocity of the 1DV model and V = 0.
 
-Sources are cell fields, shape (ny, nx):
+Sources are cell fields, shape (ny, nx), all per unit *mixture* volume
+(DESIGN section 3, volume-averaged form):
 
-- ``F_x``, ``F_y`` [N/m3]: mean force per unit volume exerted *on the fluid*
-  by the particles of a cell; the momentum equations receive F/(rho (1 - C)).
+- ``F_x``, ``F_y`` [N/m3]: the explicit part of the force per unit volume
+  exerted *on the fluid* by the particles of a cell; the momentum equations
+  receive F/rho (not divided by the fluid fraction).
+- ``K`` [kg m^-3 s^-1] and ``U_p``, ``V_p`` [m/s]: the semi-implicit part of
+  that force, K (U_p - U) along x and K (V_p - V) along y, with K >= 0 the
+  cell's drag coefficient and (U_p, V_p) the K-weighted velocity the drag
+  pulls the fluid towards; -K U goes into the implicit operator.
 - ``S_k`` [m2/s3]: particle source of turbulent kinetic energy,
-  (<u f_dx> + <v f_dy>)/(rho (1 - C)); it enters the k equation as S_k and the
-  eps equation as (eps/k) S_k (DESIGN section 3).
-- ``C`` [-]: particle volume fraction, in [0, 1).
+  (<u f_dx> + <v f_dy>)/rho per unit mixture volume; it enters the k equation
+  as S_k and the eps equation as (eps/k) S_k (DESIGN section 3).
+- ``C`` [-]: solid volume fraction, in [0, MAX_SOLID_FRACTION]; the fluid
+  fraction alpha = 1 - C multiplies the fluid's inertia, stresses and body
+  force.
 """
 
 from __future__ import annotations
@@ -31,6 +39,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from cfd.grid import Grid
+
+#: Random close packing of spheres, the one cap of the solid fraction C for the fluid and
+#: for the drag law [-].
+MAX_SOLID_FRACTION = 0.64
+
+#: The fields of :class:`Sources`, in the order of its constructor.
+SOURCE_FIELDS = ("F_x", "F_y", "S_k", "C", "K", "U_p", "V_p")
 
 
 def _frozen_array(a: np.ndarray) -> np.ndarray:
@@ -109,40 +124,97 @@ class FlowState:
 
 @dataclass(frozen=True, eq=False)
 class Sources:
-    """Particle source fields on the cells, shape (ny, nx) each.
+    """Particle source fields on the cells, shape (ny, nx) each (see the module docstring).
 
     Parameters
     ----------
     F_x, F_y : numpy.ndarray
-        Force per unit volume exerted on the fluid by the particles [N/m3].
+        Explicit force per unit mixture volume exerted on the fluid by the particles [N/m3].
     S_k : numpy.ndarray
-        Particle source of turbulent kinetic energy [m2/s3].
+        Particle source of turbulent kinetic energy per unit mixture volume [m2/s3].
     C : numpy.ndarray
-        Particle volume fraction [-], in [0, 1).
+        Solid volume fraction [-], in [0, MAX_SOLID_FRACTION].
+    K : numpy.ndarray, optional
+        Drag coefficient of the cell [kg m^-3 s^-1], >= 0 (zeros by default).
+    U_p, V_p : numpy.ndarray, optional
+        K-weighted velocity the drag pulls the fluid towards [m/s] (zeros by default).
     """
 
     F_x: np.ndarray
     F_y: np.ndarray
     S_k: np.ndarray
     C: np.ndarray
+    K: np.ndarray | None = None
+    U_p: np.ndarray | None = None
+    V_p: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("F_x", "F_y", "S_k", "C"):
-            object.__setattr__(self, name, _frozen_array(getattr(self, name)))
+        for name in SOURCE_FIELDS:
+            value = getattr(self, name)
+            if value is None:
+                value = np.zeros(np.shape(self.C))
+            object.__setattr__(self, name, _frozen_array(value))
         shape = self.C.shape
-        for name in ("F_x", "F_y", "S_k", "C"):
+        for name in SOURCE_FIELDS:
             a = getattr(self, name)
             if a.ndim != 2 or a.shape != shape:
                 raise ValueError(f"Sources.{name} has shape {a.shape}: must be 2-D and equal to C's {shape}")
             if not _finite(a):
                 raise ValueError(f"Sources.{name} holds non-finite values: must be finite")
-        if not (self.C.min() >= 0.0 and self.C.max() < 1.0):
-            raise ValueError(
-                f"Sources.C spans [{self.C.min()}, {self.C.max()}]: must lie in [0, 1)"
-            )
+        if not (self.C.min() >= 0.0 and self.C.max() <= MAX_SOLID_FRACTION):
+            raise ValueError(f"Sources.C spans [{self.C.min()}, {self.C.max()}]: must lie in "
+                             f"[0, {MAX_SOLID_FRACTION}] (random close packing)")
+        if not self.K.min() >= 0.0:
+            raise ValueError(f"Sources.K has a minimum of {self.K.min()}: must be >= 0 kg m^-3 s^-1")
 
     @classmethod
     def zeros(cls, grid: Grid) -> "Sources":
         """Sources of clear water (all fields zero) on ``grid``."""
         z = np.zeros((grid.ny, grid.nx))
         return cls(F_x=z, F_y=z, S_k=z, C=z)
+
+    def to_dict(self) -> dict:
+        """Copies of the fields, for checkpoints."""
+        return {name: np.array(getattr(self, name)) for name in SOURCE_FIELDS}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Sources":
+        """Inverse of :meth:`to_dict` (fields missing from ``data`` are zero)."""
+        return cls(**{name: np.array(data[name]) for name in SOURCE_FIELDS if name in data})
+
+
+@dataclass(frozen=True, eq=False)
+class AppliedExchange:
+    """The particle force the fluid equations actually applied over one step.
+
+    Parameters
+    ----------
+    force_x : numpy.ndarray
+        Mean force per unit mixture volume on the fluid along x at the x-faces
+        [N/m3], shape (ny, nx): F_x + K (U_p - U) with the U of the implicit
+        operator, both at the faces.
+    force_y : numpy.ndarray
+        The same along y per cell [N/m3], shape (ny, nx): what the V equation
+        applied at the interior y-faces, shared back half and half to the two
+        cells of each face, plus the halves at the bottom and the lid, which
+        the walls take up through the pressure (zero when nx = 1: the 1DV
+        model has no V equation, its pressure is hydrostatic).
+    U_drag, V_drag : numpy.ndarray
+        The velocities the implicit drag term used [m/s], at the cell centres,
+        shape (ny, nx): grains given the drag beta_i (U_drag - u~_i), with the
+        weights of the projection, receive exactly minus ``force_x``.
+    dt : float
+        Length of the step [s].
+    """
+
+    force_x: np.ndarray
+    force_y: np.ndarray
+    U_drag: np.ndarray
+    V_drag: np.ndarray
+    dt: float
+
+    def impulse(self, cell_volumes: np.ndarray) -> np.ndarray:
+        """Total impulse (x, y) the fluid received over the step [N s] in cells of
+        ``cell_volumes`` [m3], shape (ny, nx)."""
+        return np.array([np.sum(self.force_x * cell_volumes),
+                         np.sum(self.force_y * cell_volumes)]) * self.dt

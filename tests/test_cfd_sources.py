@@ -1,5 +1,7 @@
 """Particle source terms: retarding force, turbulence sink, buoyancy, positivity."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -36,12 +38,15 @@ def test_retarding_source_reduces_bed_shear(setup):
     model = FlowModel(grid, config, state=clear)
     state = model.solve_steady(src, tol=1e-9)
     u_star = diagnostics.bed_shear_velocity(grid, state.U, config)[0]
-    # Steady balance: u*^2 = g h i_b + sum F_x/(rho (1 - C)) dy (0.5 % asked).
-    integrated = np.sum((-F * lower[:, 0] / (config.density * (1 - C[:, 0]))) * grid.dy)
-    expected = config.gravity * DEPTH * config.slope + integrated
+    # Steady balance of the volume-averaged equations (DESIGN 3), the wall stress on the
+    # fluid fraction of the wall cell: alpha_1 u*^2 = g i_b sum alpha dy + sum F_x/rho dy
+    # (0.5 % asked).
+    alpha = 1.0 - C[:, 0]
+    integrated = np.sum((-F * lower[:, 0] / config.density) * grid.dy)
+    expected = (config.gravity * config.slope * np.sum(alpha * grid.dy) + integrated) / alpha[0]
     assert u_star**2 == pytest.approx(expected, rel=0.005)
-    # and it is really lower than in clear water by the integrated source
-    assert u_star**2 < 0.9 * config.shear_velocity**2
+    # and it is really lower than without the force (same C) by the integrated source
+    assert u_star**2 < 0.95 * config.gravity * config.slope * np.sum(alpha * grid.dy) / alpha[0]
 
 
 def test_negative_turbulence_source_lowers_k_and_nu_t(setup):
@@ -66,10 +71,12 @@ def test_stable_concentration_gradient_gives_negative_buoyant_production(setup):
     assert np.all(G < 0.0)
     # sign flips with the gradient; magnitude scales with (sigma - rho)/rho
     assert np.all(buoyant_production(grid, C[::-1], nu_t, config) > 0.0)
-    # and it damps k in the flow
+    # and it damps k in the flow: the same C with and without G (neutral grains, sigma = rho)
     model = FlowModel(grid, config, state=clear)
     state = model.solve_steady(sources(grid, C=C), tol=1e-8)
-    assert np.mean(state.k[1:10, 0]) < np.mean(clear.k[1:10, 0])
+    neutral = FlowModel(grid, replace(config, sediment_density=config.density), state=clear)
+    unstratified = neutral.solve_steady(sources(grid, C=C), tol=1e-8)
+    assert np.mean(state.k[1:10, 0]) < np.mean(unstratified.k[1:10, 0])
 
 
 def test_positivity_under_strong_sink(setup):
@@ -93,7 +100,10 @@ def test_no_slip_bottom_below_deposit_balances_momentum():
     F = np.where(deposit, -2.0 * config.density * config.gravity * config.slope, 0.0)
     state = FlowModel(grid, config).solve_steady(sources(grid, F_x=F, C=C), tol=1e-9)
     u_star = diagnostics.bed_shear_velocity(grid, state.U, config)[0]
-    f = F[:, 0] / (config.density * (1.0 - C[:, 0]))
-    expected = config.gravity * config.slope * (DEPTH - grid.y_bottom) + np.sum(f * grid.dy)
+    # volume-averaged balance: alpha_1 u*|u*| = g i_b int alpha dy + int F_x/rho dy, the
+    # exchange not divided by alpha (DESIGN 3)
+    alpha = 1.0 - C[:, 0]
+    expected = (config.gravity * config.slope * np.sum(alpha * grid.dy)
+                + np.sum(F[:, 0] / config.density * grid.dy)) / alpha[0]
     assert u_star * abs(u_star) == pytest.approx(expected, rel=0.005)
     assert np.all(state.k > 0.0)
