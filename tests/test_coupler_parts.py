@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from cfd.grid import Grid
-from cfd.state import Sources
+from cfd.state import AppliedExchange
 
 from coupling.config.settings import ParticleConfig
 from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.grains import GrainCount, NonDragForces, implicit_drag, interval_impulse
 from coupling.coupler.overlap import OverlapWorker, switch_interval
-from coupling.coupler.sources import SourceAverage, x_average_sources
+from coupling.coupler.sources import SourceAverage
 from coupling.coupler.timing import Timings
 from coupling.engine.bed import FluidFacts
 
@@ -197,56 +197,18 @@ def _closed_form(X, n, a):
 
 
 @pytest.mark.parametrize("window, interval", [(0.05, 1e-3), (0.0, 1e-3), (1e-4, 1e-3)])
-def test_source_average_follows_the_exponential_recursion_and_delivers_the_total(window, interval):
+def test_source_average_follows_the_exponential_recursion(window, interval):
     shape = (6, 3)
     n = 40
-    force, volume, work = _sequence(n, shape)
+    _, volume, work = _sequence(n, shape)
     a = 1.0 if window <= 0.0 else min(1.0, interval / window)
     average = SourceAverage(shape, window, interval)
     for i in range(n):
-        delivered = average.update(force[i], volume[i], work[i])
-        A_force = _closed_form(force, i + 1, a)
+        got_volume, got_work = average.update(volume[i], work[i])
         A_volume = _closed_form(volume, i + 1, a)
         A_work = _closed_form(work, i + 1, a)
-        np.testing.assert_allclose(average.force, A_force, rtol=0, atol=ROUND_OFF * np.max(np.abs(force)))
-        np.testing.assert_allclose(average.volume, A_volume, rtol=0, atol=ROUND_OFF * np.max(volume))
-        np.testing.assert_allclose(average.work, A_work, rtol=0, atol=ROUND_OFF * np.max(np.abs(work)))
-        # the total delivered is the instantaneous total, every interval
-        scale = np.sum(np.abs(force[i]), axis=(0, 1))
-        assert np.all(np.abs(delivered.sum(axis=(0, 1)) - force[i].sum(axis=(0, 1))) <= ROUND_OFF * scale)
-        # with the averaged shape: the missing total spread with the averaged grain volume
-        missing = force[i].sum(axis=(0, 1)) - A_force.sum(axis=(0, 1))
-        shape_expected = A_force + missing[None, None, :] * (A_volume / A_volume.sum())[..., None]
-        np.testing.assert_allclose(delivered, shape_expected, rtol=0, atol=ROUND_OFF * np.max(np.abs(force)))
-
-
-def test_source_average_without_grain_volume_delivers_the_instantaneous_force():
-    average = SourceAverage((4, 2), 0.05, 1e-3)
-    force = np.full((4, 2, 2), 1e-3)
-    delivered = average.update(force, np.zeros((4, 2)), np.zeros((4, 2)))
-    np.testing.assert_array_equal(delivered, force)
-
-
-def test_x_average_sources_gives_every_cell_its_row_mean_and_keeps_the_totals():
-    rng = np.random.default_rng(5)
-    ny, nx = 4, 5
-    force = rng.normal(size=(ny, nx, 2))
-    volume = rng.uniform(size=(ny, nx))
-    work = -rng.uniform(size=(ny, nx))
-    originals = [a.copy() for a in (force, volume, work)]
-    out = x_average_sources(force, volume, work)
-    for a, averaged in zip(originals, out):
-        assert averaged.shape == a.shape
-        for j in range(ny):
-            row_mean = sum(a[j, i] for i in range(nx)) / nx
-            for i in range(nx):
-                np.testing.assert_allclose(averaged[j, i], row_mean, rtol=ROUND_OFF)
-            np.testing.assert_allclose(averaged[j].sum(axis=0), a[j].sum(axis=0), rtol=ROUND_OFF)
-        np.testing.assert_allclose(averaged.sum(axis=(0, 1)), a.sum(axis=(0, 1)), rtol=ROUND_OFF)
-    for a, original in zip((force, volume, work), originals):
-        np.testing.assert_array_equal(a, original)  # the inputs are left alone
-    out[1][0, 0] = -1.0  # the results are copies, not views of one row
-    assert out[1][0, 1] != -1.0
+        np.testing.assert_allclose(got_volume, A_volume, rtol=0, atol=ROUND_OFF * np.max(volume))
+        np.testing.assert_allclose(got_work, A_work, rtol=0, atol=ROUND_OFF * np.max(np.abs(work)))
 
 
 # -- momentum budget of the fluid column -----------------------------------------------------------
@@ -266,37 +228,44 @@ class _ColumnStandIn:
 
 def test_column_budget_sums_the_terms_of_the_depth_integrated_momentum_equation():
     grid = Grid(length_x=0.1, nx=3, depth=0.04, ny=5, stretching=1.1)
-    rho, body, dt = 1000.0, 0.0113, 1e-3
+    rho, g_s, dt = 1000.0, 0.29, 1e-3
     rng = np.random.default_rng(2)
     U = [rng.uniform(-0.5, 1.0, size=(5, 3)) for _ in range(6)]  # some reversed near the bed: the sign of u* counts
-    F_x = [rng.normal(size=(5, 3)) for _ in range(5)]
+    f_x = [rng.normal(size=(5, 3)) for _ in range(5)]  # applied force on the fluid at the x-faces [N/m3]
     C = [rng.uniform(0.0, 0.3, size=(5, 3)) for _ in range(5)]
     flow = _ColumnStandIn(U[0])
-    budget = ColumnBudget(grid, flow, body, rough_wall=True)
+    budget = ColumnBudget(grid, flow, g_s, rough_wall=True)
     assert budget.terms(0.0) is None
     budget.reset(time=2.0)
+    zero = np.zeros((5, 3))
     for n in range(5):
         flow.set(U[n + 1])  # the fluid step
-        budget.accumulate(Sources(F_x=F_x[n], F_y=np.zeros((5, 3)), S_k=np.zeros((5, 3)), C=C[n]), rho, 2.0 + n * dt)
+        applied = AppliedExchange(force_x=f_x[n], force_y=zero, U_drag=zero, V_drag=zero, dt=dt)
+        budget.accumulate(applied, C[n], rho, 2.0 + n * dt)
     got = budget.terms(2.0 + 5 * dt)
     dy = grid.dy
-    wall, particles = 0.0, 0.0
+    body, wall, particles = 0.0, 0.0, 0.0
     for n in range(5):
+        alpha = 1.0 - C[n]
+        body += g_s * sum(sum(alpha[j, i] for i in range(3)) / 3 * dy[j] for j in range(5))
         U1 = [0.5 * (U[n + 1][0, i] + U[n + 1][0, (i + 1) % 3]) for i in range(3)]  # first centres
-        wall += sum((0.05 * u) * abs(0.05 * u) for u in U1) / 3
-        particles += sum(sum(F_x[n][j, i] / (rho * (1 - C[n][j, i])) for i in range(3)) / 3 * dy[j] for j in range(5))
-    wall, particles = wall / 5, particles / 5
-    column = [sum(sum(u[j, i] for i in range(3)) / 3 * dy[j] for j in range(5)) for u in (U[0], U[5])]
+        wall += sum(alpha[0, i] * (0.05 * u) * abs(0.05 * u) for i, u in enumerate(U1)) / 3
+        particles += sum(sum(f_x[n][j, i] / rho for i in range(3)) / 3 * dy[j] for j in range(5))
+    body, wall, particles = body / 5, wall / 5, particles / 5
+    # column momentum int alpha U dy, the start with alpha = 1 (no step yet), the end with the last C
+    column = [sum(sum(u[j, i] * a[j, i] for i in range(3)) / 3 * dy[j] for j in range(5))
+              for u, a in ((U[0], np.ones((5, 3))), (U[5], 1.0 - C[4]))]
     tendency = (column[1] - column[0]) / (5 * dt)
-    assert got["intervals"] == 5 and got["body"] == body
+    assert got["intervals"] == 5
+    assert got["body"] == pytest.approx(body, rel=ROUND_OFF)
     assert got["wall"] == pytest.approx(wall, rel=ROUND_OFF)
     assert got["particles"] == pytest.approx(particles, rel=ROUND_OFF)
     assert got["tendency"] == pytest.approx(tendency, rel=1e-9)  # a difference of two sums
     assert got["residual"] == pytest.approx((body - wall + particles - tendency) / body, rel=1e-9, abs=1e-12)
     assert got["steady_residual"] == pytest.approx((body - wall + particles) / body, rel=ROUND_OFF)
     # no wall shear on an erodible bed
-    smooth = ColumnBudget(grid, flow, body, rough_wall=False)
-    smooth.accumulate(Sources(F_x=F_x[0], F_y=np.zeros((5, 3)), S_k=np.zeros((5, 3)), C=C[0]), rho, 0.0)
+    smooth = ColumnBudget(grid, flow, g_s, rough_wall=False)
+    smooth.accumulate(None, C[0], rho, 0.0)
     assert smooth.terms(dt)["wall"] == 0.0
 
 

@@ -60,7 +60,7 @@ def test_default_run_then_report(tmp_path):
 def test_short_run_of_case_S1(tmp_path, model):
     """Case S1 (10 s or more of spin-up, then 8 s measured). Over the measured phase the
     x-momentum budget of the fluid column -- body force g sin(theta) h, bed shear, integrated
-    particle force F_x/(rho(1-C)) -- closes within 1 % of the body force (the flow is steady:
+    particle force as the fluid equation applied it (DESIGN 3) -- closes within 1 % of the body force (the flow is steady:
     its depth-integrated momentum changes by less than that), and with the tendency term
     included it closes to 1e-3 (the discrete equations conserve momentum)."""
     out = tmp_path / model
@@ -72,6 +72,8 @@ def test_short_run_of_case_S1(tmp_path, model):
     assert s["n_mobile"] > 20
     assert s["U_mean"] < s["U_mean_clear_water"]
     assert s["momentum_exchange_error"] <= 1e-10
+    assert s["momentum_exchange"] == "two-way"
+    assert s["momentum_exchange_max"] <= 1e-10 and s["momentum_exchange_cumulative"] <= 1e-10
     if model == "saltation":
         assert s["grain_contacts"] == 0
     else:

@@ -1,14 +1,16 @@
 """The x-momentum budget of the fluid column, accumulated interval by interval.
 
-Depth-integrated and averaged along x, the fluid's x-momentum equation reads
+Depth-integrated and averaged along x, the volume-averaged x-momentum equation of the
+fluid (DESIGN 3) reads
 
-    d/dt int U dy = g sin(theta) H - tau_w/rho + int F_x/(rho (1 - C)) dy,
+    d/dt int alpha U dy = g sin(theta) int alpha dy - alpha_1 tau_w/rho + int f_x/rho dy,
 
-with H the height of the fluid column (from its bottom to the lid), tau_w/rho = u*|u*| the
-rough-wall shear (zero on an erodible bed, whose no-slip bottom lies below the deposit) and
-F_x the particle force per unit volume on the fluid. ``ColumnBudget`` sums the wall and
-particle terms after every fluid step of a window and compares their means with the body
-force and the tendency of the window.
+with alpha = 1 - C the fluid fraction, alpha_1 its value at the wall, tau_w/rho = u*|u*|
+the rough-wall shear (zero on an erodible bed, whose no-slip bottom lies below the deposit)
+and f_x the particle force per unit mixture volume on the fluid, as the fluid equation
+applied it (``cfd.state.AppliedExchange``). ``ColumnBudget`` sums the body, wall and
+particle terms after every fluid step of a window and compares their means with the
+tendency of the window.
 """
 
 from __future__ import annotations
@@ -25,43 +27,49 @@ class ColumnBudget:
     ----------
     grid : cfd.grid.Grid
     flow : the fluid model (``state``, ``wall_shear_velocity``)
-    body_force : g sin(theta) H, the body force per unit bed area and density [m2/s2]
+    body_acceleration : g sin(theta) [m/s2]
     rough_wall : whether the bed is a rough wall (the wall shear counts)
 
     Attributes
     ----------
     window : dict or None
-        The sums of the current window: ``n`` (fluid steps), ``wall``, ``particles`` (sums of
-        the terms), ``start`` (column momentum at the start [m2/s]), ``t0`` (its time [s]);
-        None until a window starts.
+        The sums of the current window: ``n`` (fluid steps), ``body``, ``wall``,
+        ``particles`` (sums of the terms), ``start`` (column momentum at the start [m2/s]),
+        ``t0`` (its time [s]); None until a window starts.
     """
 
-    def __init__(self, grid, flow, body_force: float, rough_wall: bool):
+    def __init__(self, grid, flow, body_acceleration: float, rough_wall: bool):
         self.grid = grid
         self.flow = flow
-        self.body_force = body_force
+        self.body_acceleration = body_acceleration
         self.rough_wall = rough_wall
         self.window: dict | None = None
+        self.fraction = np.ones((grid.ny, grid.nx))
 
     def column_momentum(self) -> float:
-        """x- and depth-integrated U per unit bed area, averaged along x [m2/s]."""
-        return float(np.sum(self.flow.state.U.mean(axis=1) * self.grid.dy))
+        """x- and depth-integrated alpha U per unit bed area, averaged along x [m2/s]."""
+        return float(np.sum((self.fraction * self.flow.state.U).mean(axis=1) * self.grid.dy))
 
     def reset(self, time: float) -> None:
         """Start a new window at ``time`` [s]."""
-        self.window = {"n": 0, "wall": 0.0, "particles": 0.0, "start": self.column_momentum(), "t0": time}
+        self.window = {"n": 0, "body": 0.0, "wall": 0.0, "particles": 0.0,
+                       "start": self.column_momentum(), "t0": time}
 
-    def accumulate(self, sources, density: float, time: float) -> None:
-        """Add the terms of the fluid step just taken with ``sources`` (a window starts at
-        ``time`` if none has)."""
+    def accumulate(self, applied, concentration: np.ndarray, density: float, time: float) -> None:
+        """Add the terms of the fluid step just taken: ``applied`` the particle force it
+        applied (``cfd.state.AppliedExchange``, None in one-way runs), ``concentration`` the
+        solid fraction of the step (a window starts at ``time`` if none has)."""
+        self.fraction = 1.0 - np.asarray(concentration)
         if self.window is None:
             self.reset(time)
         b = self.window
+        b["body"] += self.body_acceleration * float(np.sum(self.fraction.mean(axis=1) * self.grid.dy))
         if self.rough_wall:
             U1 = cell_velocity(self.flow.state.U, self.flow.state.V)[0][0]
             u_star = self.flow.wall_shear_velocity(U1)
-            b["wall"] += float(np.mean(u_star * np.abs(u_star)))
-        b["particles"] += float(np.sum((sources.F_x / (density * (1.0 - sources.C))).mean(axis=1) * self.grid.dy))
+            b["wall"] += float(np.mean(self.fraction[0] * u_star * np.abs(u_star)))
+        if applied is not None:
+            b["particles"] += float(np.sum((applied.force_x / density).mean(axis=1) * self.grid.dy))
         b["n"] += 1
 
     def terms(self, time: float) -> dict | None:
@@ -71,7 +79,7 @@ class ColumnBudget:
         if b is None:
             return None
         n = max(b["n"], 1)
-        body = self.body_force
+        body = b["body"] / n if b["n"] else self.body_acceleration * float(np.sum(self.grid.dy))
         wall = b["wall"] / n
         particles = b["particles"] / n
         elapsed = time - b["t0"]

@@ -57,24 +57,22 @@ import numpy as np
 from cfd.config import BedCondition
 from cfd.loglaw import LogLawFlow, log_law_state
 from cfd.solver import FlowModel
-from cfd.state import Sources
+from cfd.state import MAX_SOLID_FRACTION, Sources
 
 from coupling.config.case import Case
 from coupling.config.settings import FlowKind
 from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.fields import FluidFieldCache
-from coupling.coupler.grains import (GrainCount, GrainSample, NonDragForces, implicit_drag,
-                                     interval_impulse)
+from coupling.coupler.grains import GrainCount, GrainSample, NonDragForces, implicit_drag, interval_impulse
 from coupling.coupler.overlap import OverlapWorker
 from coupling.coupler.ranks import Ranks
-from coupling.coupler.sources import (Exchange, SourceAverage, cell_concentration, fluid_sources,
-                                      x_average_sources)
+from coupling.coupler.sources import Exchange, ExchangeRecord, SourceAverage, cell_concentration
 from coupling.coupler.timing import Timings
-from coupling.engine.bed import MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from coupling.engine.liggghts import Liggghts
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
-from coupling.kernels.drag import drag_force
-from coupling.kernels.exchange import interpolate_stack, project_to_cells
+from coupling.kernels.drag import drag_coefficient
+from coupling.kernels.exchange import interpolate_stack, projection_matrix, sphere_volume_in_cells
 from coupling.kernels.handover import hand_over
 
 __all__ = ["Coupler", "Exchange", "GrainSample", "implicit_drag"]
@@ -83,8 +81,6 @@ log = logging.getLogger(__name__)
 
 #: Seed offset of the eddy-dispersion streams from the run's seed.
 DISPERSION_SEED_OFFSET = 1000003
-#: Bounds of the fluid fraction 1 - C given to the voidage-corrected drag [-].
-VOIDAGE_RANGE = (0.3, 1.0)
 
 
 @dataclass
@@ -101,14 +97,22 @@ class _Grains:
 
 @dataclass
 class _Drag:
-    """The drag of an interval (step 3) and what steps 5-6 need of it."""
+    """The drag of an interval (step 3) and what steps 5-6 need of it.
 
-    force: np.ndarray      # (n, 3) drag held over the interval [N]
-    impulse: np.ndarray    # (n, 3) impulse the drag hook gives over the interval [N s]
-    u_mean_rel: np.ndarray  # (n, 3) velocity relative to the mean flow [m/s]
-    u_f: np.ndarray        # (n,) fluctuations seen [m/s]
+    The drag held over the interval is F_i = beta_i (U_i - target_i) with U_i the mean fluid
+    velocity the grain sees (the new fluid velocity gathered with the projection weights
+    when the fluid is two-way, the interpolated one otherwise).
+    """
+
+    coefficient: np.ndarray  # (n,) beta_i [kg/s] (implicit in the grain velocity when asked)
+    target: np.ndarray       # (n, 3) u_p - u' (+ dt G/m when implicit) [m/s]
+    previous: np.ndarray     # (n, 3) drag held over the last interval [N]
+    u_mean_rel: np.ndarray   # (n, 3) velocity relative to the mean flow [m/s]
+    u_f: np.ndarray          # (n,) fluctuations seen [m/s]
     v_f: np.ndarray
     voidage: np.ndarray | None
+    force: np.ndarray | None = None    # (n, 3) drag held over the interval [N]
+    impulse: np.ndarray | None = None  # (n, 3) impulse the drag hook gives over the interval [N s]
 
 
 class Coupler:
@@ -151,13 +155,16 @@ class Coupler:
         self.needs_setup = True
         self.time = 0.0
         self.intervals = 0
-        self.exchange = Exchange(np.zeros(2), np.zeros(2))
+        self.exchange = Exchange(np.zeros(2), None)
+        self.exchange_record = ExchangeRecord()
+        self.applied = None
+        self.frozen_volume = self._frozen_volume()
         self.sample: GrainSample | None = None
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
         self.field_cache = FluidFieldCache(self.grid, self.flow, self.flow_config.constants.kappa, self.rough_wall)
-        body_force = self.flow_config.gravity * self.flow_config.slope * (self.grid.depth - self.grid.y_bottom)
-        self.budget = ColumnBudget(self.grid, self.flow, body_force, self.rough_wall)
+        self.budget = ColumnBudget(self.grid, self.flow, self.flow_config.gravity * self.flow_config.slope,
+                                   self.rough_wall)
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
         self.timings = Timings(("dem", "exchange", "fluid", "hooks"))
         self.concurrent_timings = Timings(("exchange", "fluid", "hooks"))
@@ -166,6 +173,18 @@ class Coupler:
         self.grain_count = GrainCount()
         self.non_drag = NonDragForces.in_dem(case.particles, self.dem.fluid)
         self.closed = False
+
+    def _frozen_volume(self) -> np.ndarray:
+        """Volume of the frozen bed grains inside the fluid domain, per cell [m3] (DESIGN 3:
+        C counts every grain; only where the fluid domain reaches into the bed, an erodible
+        bed; the frozen grains do not move, so this is computed once)."""
+        if self.grid.y_bottom >= 0.0:
+            return np.zeros((self.grid.ny, self.grid.nx))
+        bed = self.lmp.atom_array("type") == BED_TYPE
+        position = self.lmp.atom_array("x")[bed]
+        local = sphere_volume_in_cells(self.grid, position[:, 0] % self.case.domain.length_x,
+                                       position[:, 1] - self.dem.y_origin, self.case.particles.diameter)
+        return self.ranks.sum(local)
 
     # -- resources -------------------------------------------------------------------
     def close(self) -> None:
@@ -189,23 +208,55 @@ class Coupler:
             grains = self._read_grains()                           # 1. read
             at = self._interpolate(grains)                         # 2. interpolate
             u_f, v_f = self._fluctuations(grains, at)              # 2. fluctuations
-            drag = self._drag(grains, at, u_f, v_f)                # 3. drag
-            self._write_drag(grains, at, drag)                     # 3. write
-        fluid_side = partial(self._project_average_and_advance_fluid, grains, drag)
-        self._run_dem(fluid_side)                                  # 4. run the DEM; 5-6 beside or after it
+            drag = self._drag(grains, at, u_f, v_f)                # 3. drag coefficients
+        if self.fluid_first:
+            seen = self._advance_fluid_first(grains, drag)         # 5-6 before 4: the fluid first
+        else:
+            seen = np.column_stack([at["U"], at["V"]])
+        with self.timings.timer("exchange"):
+            self._write_drag(grains, at, drag, seen)               # 3. the drag of the new fluid velocity
+        side = partial(self._one_way_fluid_and_hooks, grains, drag)
+        self._run_dem(side)                                        # 4. run the DEM; hooks beside or after it
         self._advance_time()
 
-    def _project_average_and_advance_fluid(self, grains: _Grains, drag: _Drag, timings: Timings) -> None:
-        """Steps 5-6 and the interval hooks: everything of an interval that needs only what
-        steps 1-3 read and computed (``timings`` gets the time of each part)."""
+    @property
+    def fluid_first(self) -> bool:
+        """Whether the grains act on the fluid (two-way k-epsilon): then the fluid advances
+        first, with the drag implicit, and the grains get the drag of the new fluid velocity."""
+        return self.case.coupling.two_way and isinstance(self.flow, FlowModel)
+
+    def _advance_fluid_first(self, grains: _Grains, drag: _Drag) -> np.ndarray:
+        """Steps 5-6 of a two-way interval: project the drag coefficients, advance the fluid
+        with K in its implicit operator; returns the mean fluid velocity (x, y) each grain
+        sees, the new one gathered with the projection weights [m/s], shape (n, 2)."""
+        with self.timings.timer("exchange"):
+            weights = projection_matrix(self.grid, grains.x, grains.y, self.case.particles.diameter)
+            self._set_fluid_sources(grains, drag, weights)
+        with self.timings.timer("fluid"):
+            _, applied = self.flow.advance_with_exchange(self.interval, self.sources)
+        with self.timings.timer("exchange"):
+            self.applied = applied
+            U, V = applied.U_drag, applied.V_drag
+            if self.case.coupling.x_average_sources and self.grid.nx > 1:
+                U = np.broadcast_to(U.mean(axis=1, keepdims=True), U.shape)
+                V = np.broadcast_to(V.mean(axis=1, keepdims=True), V.shape)
+            seen = np.column_stack([weights @ U.ravel(), weights @ V.ravel()])
+            self.budget.accumulate(applied, self.sources.C, self.case.flow.density, self.time)
+        return seen
+
+    def _one_way_fluid_and_hooks(self, grains: _Grains, drag: _Drag, timings: Timings) -> None:
+        """What of an interval can run beside the DEM: in one-way runs the grain volume and
+        the fluid step (which the grains do not change), then the fluid fields of the next
+        interpolation and the interval hooks (``timings`` gets the time of each part)."""
+        if not self.fluid_first:
+            with timings.timer("exchange"):
+                weights = projection_matrix(self.grid, grains.x, grains.y, self.case.particles.diameter)
+                self._set_fluid_sources(grains, drag, weights)
+            with timings.timer("fluid"):
+                self.flow.advance(self.interval, self.sources)
+            with timings.timer("exchange"):
+                self.budget.accumulate(None, self.sources.C, self.case.flow.density, self.time)
         with timings.timer("exchange"):
-            force, volume, work = self._project(grains, drag)      # 5. project
-            delivered = self.source_average.update(force, volume, work)  # 6. average
-            self._set_fluid_sources(delivered, drag)
-        with timings.timer("fluid"):
-            self.flow.advance(self.interval, self.sources)         # 6. advance the fluid
-        with timings.timer("exchange"):
-            self.budget.accumulate(self.sources, self.case.flow.density, self.time)
             self.field_cache.get(self.concentration)  # for the next interval's interpolation
         if self._interval_hooks:
             with timings.timer("hooks"):
@@ -249,30 +300,55 @@ class Coupler:
         hand_over(self.comm, previous, ids, self.dispersion.per_id_state(top))
 
     def _drag(self, grains: _Grains, at: dict, u_f: np.ndarray, v_f: np.ndarray) -> _Drag:
-        """Step 3: the drag to hold over the interval, and the impulse it gives."""
+        """Step 3: the drag coefficient beta_i = |F_D,i| / |u_r,i| of each grain at the
+        current relative velocity, and the velocity its drag pulls the fluid towards.
+
+        With ``drag_integration = "implicit"`` the drag is implicit in the grain velocity
+        (``grains.implicit_drag``): beta becomes beta / (1 + dt beta/m) and the target
+        u_p - u' + dt G/m (G the mean non-drag force of the last interval), so that
+        F = beta (U + u' - u_p - dt G/m) / (1 + dt beta/m) is linear in the fluid velocity U.
+        """
         p, flow = self.case.particles, self.case.flow
         vel = grains.velocity
+        n = len(grains.ids)
         u_mean_rel = np.column_stack([at["U"] - vel[:, 0], at["V"] - vel[:, 1], -vel[:, 2]])
         u_rel = u_mean_rel.copy()
         u_rel[:, 0] += u_f
         u_rel[:, 1] += v_f
-        voidage = np.clip(1.0 - at["C"], *VOIDAGE_RANGE) if p.drag_law == "di_felice" else None
-        force = drag_force(u_rel, p.diameter, flow.density, flow.viscosity, p.drag_law, voidage)
+        voidage = np.clip(1.0 - at["C"], 1.0 - MAX_SOLID_FRACTION, 1.0) if p.drag_law == "di_felice" else None
+        beta = drag_coefficient(u_rel, p.diameter, flow.density, flow.viscosity, p.drag_law, voidage)
+        target = vel.copy()
+        target[:, 0] -= u_f
+        target[:, 1] -= v_f
         previous = self.lmp.fix_array("drag")[grains.rows].copy()
-        if self.case.coupling.drag_integration == "implicit" and len(grains.ids):
+        if self.case.coupling.drag_integration == "implicit" and n:
             mass = self.lmp.atom_array("rmass")[grains.rows]
             other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval)
-            force = implicit_drag(force, u_rel, mass, other, self.interval)
-        impulse = interval_impulse(force, previous, self.n_steps, self.case.dem.timestep, self.needs_setup)
-        return _Drag(force, impulse, u_mean_rel, u_f, v_f, voidage)
+            ratio = self.interval * beta / mass
+            beta = beta / (1.0 + ratio)
+            target += other * (self.interval / mass)[:, None]
+        return _Drag(beta, target, previous, u_mean_rel, u_f, v_f, voidage)
 
-    def _write_drag(self, grains: _Grains, at: dict, drag: _Drag) -> None:
-        """Step 3: the drag into the engine's drag hook; the sample of the interval."""
+    def _write_drag(self, grains: _Grains, at: dict, drag: _Drag, seen: np.ndarray) -> None:
+        """Step 3: the drag F_i = beta_i (U_i - target_i) of the mean fluid velocity ``seen``
+        (n, 2) into the engine's drag hook; the impulse it gives; the sample of the interval;
+        the momentum exchanged."""
+        fluid = np.column_stack([seen, np.zeros(len(grains.ids))])
+        drag.force = drag.coefficient[:, None] * (fluid - drag.target)
+        drag.impulse = interval_impulse(drag.force, drag.previous, self.n_steps, self.case.dem.timestep,
+                                        self.needs_setup)
         self.lmp.fix_array("drag")[grains.rows] = drag.force
         vel = grains.velocity
         self.sample = GrainSample(grains.ids.copy(), grains.x, grains.y, grains.position[:, 2].copy(),
                                   vel[:, 0].copy(), vel[:, 1].copy(), vel[:, 2].copy(),
-                                  at["U"] + drag.u_f, at["V"] + drag.v_f, drag.force)
+                                  seen[:, 0] + drag.u_f, seen[:, 1] + drag.v_f, drag.force)
+        particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
+        if self.fluid_first:
+            components = 2 if self.grid.nx > 1 else 1  # the 1DV fluid has no V equation
+            self.exchange = Exchange(particle_impulse, self.applied.impulse(self.volumes), components)
+            self.exchange_record.add(self.exchange)
+        else:
+            self.exchange = Exchange(particle_impulse, None)
 
     # -- step 4 ---------------------------------------------------------------------------
     def _run_dem(self, fluid_side) -> None:
@@ -304,19 +380,6 @@ class Coupler:
         self._dem_time0 += steps * self.case.dem.timestep
 
     # -- steps 5-6 ------------------------------------------------------------------------
-    def _project(self, grains: _Grains, drag: _Drag) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step 5: cell totals over all ranks of the drag (as the interval's mean force [N]),
-        the grain volume [m3] and the rate of work of the fluctuating drag [W]."""
-        n = len(grains.ids)
-        per_grain = np.column_stack([drag.impulse[:, 0] / self.interval, drag.impulse[:, 1] / self.interval,
-                                     np.full(n, self.grain_volume), self._turbulence_work(drag, n)])
-        cells = self.ranks.sum(project_to_cells(self.grid, grains.x, grains.y, per_grain,
-                                                self.case.particles.diameter))
-        force, volume, work = cells[..., :2], cells[..., 2], cells[..., 3]
-        if self.case.coupling.x_average_sources and self.grid.nx > 1:
-            force, volume, work = x_average_sources(force, volume, work)
-        return force, volume, work
-
     def _turbulence_work(self, drag: _Drag, n: int) -> np.ndarray:
         """Rate of work of the fluctuating drag per grain [W] (DESIGN 3; zero when it is not
         fed back to the fluid)."""
@@ -326,20 +389,49 @@ class Coupler:
         return particle_turbulence_source(drag.u_mean_rel[:, :2], np.column_stack([drag.u_f, drag.v_f]),
                                           p.diameter, flow.density, flow.viscosity, p.drag_law, drag.voidage)
 
-    def _set_fluid_sources(self, delivered: np.ndarray, drag: _Drag) -> None:
-        """Step 6: the fluid's sources from the averaged cell totals, and the momentum exchanged."""
-        average = self.source_average
-        particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
-        self.concentration = cell_concentration(average.volume, self.volumes)
-        if not self.case.coupling.two_way:
+    def _set_fluid_sources(self, grains: _Grains, drag: _Drag, weights) -> None:
+        """Steps 5-6: project to the cells (``weights``, `projection_matrix`) the drag
+        coefficients, the grain volume and the rate of work of the fluctuating drag; the
+        fluid's sources from them.
+
+        The drag enters the fluid as K (U_p - U), K = share sum_i w_i beta_i / V_cell and
+        K U_p = share sum_i w_i beta_i target_i / V_cell, with share = (n - 1/2)/n and the
+        explicit F = -(1/2n) sum_i w_i F_prev,i / V_cell: velocity Verlet's first half-kick
+        gives the grains the previous interval's drag F_prev for half a step
+        (``grains.interval_impulse``), so that the fluid receives over the interval exactly
+        minus the impulse LIGGGHTS gives the grains (share = 1 and no F_prev after a setup).
+        Grain volume and work are averaged in time (``SourceAverage``); the drag is not.
+        """
+        n = len(grains.ids)
+        two_way = self.fluid_first
+        beta = drag.coefficient if two_way else np.zeros(n)
+        if self.needs_setup:
+            share, half_kick = 1.0, np.zeros((n, 2))
+        else:
+            share, half_kick = (self.n_steps - 0.5) / self.n_steps, drag.previous[:, :2] * (0.5 / self.n_steps)
+        if not two_way:
+            half_kick = np.zeros((n, 2))
+        per_grain = np.column_stack([share * beta, share * beta * drag.target[:, 0],
+                                     share * beta * drag.target[:, 1], half_kick,
+                                     np.full(n, self.grain_volume), self._turbulence_work(drag, n)])
+        shape = (self.grid.ny, self.grid.nx, per_grain.shape[1])
+        cells = self.ranks.sum(np.asarray(weights.T @ per_grain).reshape(shape))
+        if self.case.coupling.x_average_sources and self.grid.nx > 1:
+            cells = np.broadcast_to(cells.mean(axis=1, keepdims=True), cells.shape).copy()
+        volume, work = self.source_average.update(cells[..., 5], cells[..., 6])
+        self.concentration = cell_concentration(volume + self.frozen_volume, self.volumes)
+        if not two_way:
             self.sources = Sources.zeros(self.grid)
-            self.exchange = Exchange(particle_impulse, -particle_impulse)  # the fluid is held fixed
             return
-        self.sources = fluid_sources(delivered, average.work, self.concentration, self.volumes,
-                                     self.case.flow.density)
-        fluid_impulse = np.array([np.sum(self.sources.F_x * self.volumes),
-                                  np.sum(self.sources.F_y * self.volumes)]) * self.interval
-        self.exchange = Exchange(particle_impulse, fluid_impulse)
+        V = self.volumes
+        K = cells[..., 0] / V
+        pull_x, pull_y = cells[..., 1] / V, cells[..., 2] / V
+        positive = K > 0.0
+        U_p = np.divide(pull_x, K, out=np.zeros_like(K), where=positive)
+        V_p = np.divide(pull_y, K, out=np.zeros_like(K), where=positive)
+        self.sources = Sources(F_x=-cells[..., 3] / V, F_y=-cells[..., 4] / V,
+                               S_k=work / (self.case.flow.density * V), C=self.concentration,
+                               K=K, U_p=U_p, V_p=V_p)
 
     # -- hooks and fields ------------------------------------------------------------------
     def add_interval_hook(self, hook) -> None:
@@ -410,16 +502,19 @@ class Coupler:
         budget = self.budget.window
         average = self.source_average
         return {"flow": self.flow.state_dict(), "dispersion": self.dispersion.state_dict(),
-                "avg_force": average.force.copy(), "avg_volume": average.volume.copy(),
+                "avg_volume": average.volume.copy(),
                 "avg_work": average.work.copy(), "have_average": bool(average.started),
                 "time": float(self.time), "intervals": int(self.intervals),
                 "dem_rng": self.dem.rng.bit_generator.state,
                 "needs_setup": bool(self.needs_setup), "concentration": self.concentration.copy(),
-                "sources": {name: np.array(getattr(self.sources, name)) for name in ("F_x", "F_y", "S_k", "C")},
-                "exchange": {"particles": np.array(self.exchange.particles), "fluid": np.array(self.exchange.fluid)},
+                "sources": self.sources.to_dict(),
+                "exchange": {"particles": np.array(self.exchange.particles),
+                             "fluid": None if self.exchange.fluid is None else np.array(self.exchange.fluid),
+                             "components": int(self.exchange.components)},
+                "exchange_record": self.exchange_record.state_dict(),
                 "dem_time0": float(self._dem_time0),
                 "budget": None if budget is None else {"n": int(budget["n"]), **{
-                    key: float(budget[key]) for key in ("wall", "particles", "start", "t0")}},
+                    key: float(budget[key]) for key in ("body", "wall", "particles", "start", "t0")}},
                 "grains_lost": int(self.grain_count.lost),
                 "expected_mobile": None if self.grain_count.expected is None else int(self.grain_count.expected),
                 "prev_velocity": self.non_drag.velocity.copy(), "prev_seen": self.non_drag.seen.copy()}
@@ -429,7 +524,6 @@ class Coupler:
         self.flow.load_state_dict(state["flow"])
         self.dispersion.load_state_dict(state["dispersion"])
         average = self.source_average
-        average.force = np.array(state["avg_force"])
         average.volume = np.array(state["avg_volume"])
         average.work = np.array(state["avg_work"])
         average.started = bool(state["have_average"])
@@ -438,13 +532,18 @@ class Coupler:
         self.dem.rng.bit_generator.state = state["dem_rng"]
         self.needs_setup = bool(state["needs_setup"])
         self.concentration = np.array(state["concentration"])
-        self.sources = Sources(**{name: np.array(state["sources"][name]) for name in ("F_x", "F_y", "S_k", "C")})
-        self.exchange = Exchange(np.array(state["exchange"]["particles"]), np.array(state["exchange"]["fluid"]))
+        self.sources = Sources.from_dict(state["sources"])
+        exchange = state["exchange"]
+        self.exchange = Exchange(np.array(exchange["particles"]),
+                                 None if exchange["fluid"] is None else np.array(exchange["fluid"]),
+                                 int(exchange["components"]))
+        self.exchange_record.load_state_dict(state["exchange_record"])
+        self.budget.fraction = 1.0 - self.sources.C
         self._dem_time0 = float(state["dem_time0"])
         budget = state["budget"]
         if budget is not None:
             self.budget.window = {"n": int(budget["n"]), **{key: float(budget[key])
-                                                            for key in ("wall", "particles", "start", "t0")}}
+                                                            for key in ("body", "wall", "particles", "start", "t0")}}
         self.grain_count.lost = int(state["grains_lost"])
         self.non_drag.velocity = np.array(state["prev_velocity"])
         self.non_drag.seen = np.array(state["prev_seen"])

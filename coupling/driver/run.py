@@ -519,7 +519,7 @@ class Run:
             "n_hops": int(stats.get("n_hops", 0)),
             "grain_contacts": float(stats.get("grain_contacts", 0.0)),
             "steady_state": steadiness(q_series, U_means),
-            "momentum_exchange_error": float(c.exchange.relative_error),
+            **_exchange_summary(c),
             "grains_lost": int(c.grains_lost),
             "momentum_budget": c.momentum_budget() if self.measuring else None,
             "wall_time": round(wall, 3),
@@ -527,6 +527,19 @@ class Run:
             "seed": case.run.seed,
             "ranks": 1 if self.comm is None else self.comm.Get_size(),
         }
+
+
+def _exchange_summary(coupler) -> dict:
+    """The momentum exchanged between the phases: the fluid's side measured from what its
+    equation applied, against minus the drag impulse LIGGGHTS gave the grains, relative;
+    ``momentum_exchange_error`` of the last interval, ``_max`` over the run's intervals and
+    ``_cumulative`` over the run. In one-way runs nothing is exchanged: all None."""
+    record = coupler.exchange_record
+    if not coupler.fluid_first:
+        return {"momentum_exchange": "none (one-way)", "momentum_exchange_error": None,
+                "momentum_exchange_max": None, "momentum_exchange_cumulative": None}
+    return {"momentum_exchange": "two-way", "momentum_exchange_error": coupler.exchange.relative_error,
+            "momentum_exchange_max": record.max, "momentum_exchange_cumulative": record.cumulative}
 
 
 def _keep_previous_log(path: Path) -> None:

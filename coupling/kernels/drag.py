@@ -133,8 +133,37 @@ def di_felice_exponent(re_p):
     return chi[()] if chi.ndim == 0 else chi
 
 
+def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "reference", voidage=None):
+    """Drag coefficient of each grain beta_i = |F_D,i| / |u_r,i| >= 0 [kg/s], F_D = beta u_r.
+
+    Parameters are those of `drag_force`. Finite where u_r = 0 (the Stokes limit).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        beta [kg/s] (a new array).
+    """
+    law = DragLaw.coerce(law)
+    u_rel = np.asarray(u_rel, dtype=float)
+    if u_rel.ndim != 2 or u_rel.shape[1] not in (2, 3):
+        raise ValueError(f"u_rel must have shape (n, 2) or (n, 3), got {u_rel.shape}")
+    d = np.asarray(diameter, dtype=float)
+    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
+    # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
+    coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
+    if law.name == "di_felice":
+        if voidage is None:
+            raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+        eps = np.asarray(voidage, dtype=float)
+        if np.any(~(eps > 0.0)) or np.any(eps > 1.0):
+            raise ValueError("voidage must lie in (0, 1] at every grain")
+        chi = di_felice_exponent(speed * d / viscosity)
+        coefficient = coefficient * eps ** (-chi)
+    return np.broadcast_to(coefficient, speed.shape).copy()
+
+
 def drag_force(u_rel, diameter, density, viscosity, law: DragLaw | str = "reference", voidage=None):
-    """Drag force on each grain.
+    """Drag force on each grain, F_D = beta u_r (`drag_coefficient`).
 
     Parameters
     ----------
@@ -159,23 +188,8 @@ def drag_force(u_rel, diameter, density, viscosity, law: DragLaw | str = "refere
         Drag force on the grains F_D [N] (a new array). The force on the fluid
         is minus this.
     """
-    law = DragLaw.coerce(law)
-    u_rel = np.asarray(u_rel, dtype=float)
-    if u_rel.ndim != 2 or u_rel.shape[1] not in (2, 3):
-        raise ValueError(f"u_rel must have shape (n, 2) or (n, 3), got {u_rel.shape}")
-    d = np.asarray(diameter, dtype=float)
-    speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
-    # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
-    coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
-    if law.name == "di_felice":
-        if voidage is None:
-            raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
-        eps = np.asarray(voidage, dtype=float)
-        if np.any(~(eps > 0.0)) or np.any(eps > 1.0):
-            raise ValueError("voidage must lie in (0, 1] at every grain")
-        chi = di_felice_exponent(speed * d / viscosity)
-        coefficient = coefficient * eps ** (-chi)
-    return coefficient[:, None] * u_rel
+    beta = drag_coefficient(u_rel, diameter, density, viscosity, law, voidage)
+    return beta[:, None] * np.asarray(u_rel, dtype=float)
 
 
 def terminal_velocity(diameter: float, density_ratio: float, density: float, viscosity: float,

@@ -501,3 +501,81 @@ def project_to_cells(grid: Grid, x, y, values, diameter) -> np.ndarray:
     middle = np.cumsum(rows[n_end:].reshape(ny + 1, nx, -1), axis=0)[:ny]
     total = ends + grid.dy[:, None, None] * middle
     return total.reshape(shape)
+
+
+def projection_matrix(grid: Grid, x, y, diameter) -> sparse.csr_array:
+    """The weights of `project_to_cells` as a sparse matrix W, shape (n, ny nx).
+
+    Row i holds the weights W_p[j, i] of grain i over the cells (flattened, row-major
+    (ny, nx)); each row sums to 1 (to round-off). ``W.T @ q`` is the projection of the
+    per-grain quantities q (equal to `project_to_cells` to round-off) and ``W @ f`` the
+    transposed gather, the mean of the cell field f over each grain's kernel. A drag
+    F_i = beta_i ((W U)_i - u_i) then gives, summed over the grains, exactly minus the
+    force K (U_p - U) of the projected coefficient K = W^T beta / V_cell on the fluid
+    (DESIGN 3, semi-implicit drag).
+
+    The y-weights are the lengths of [y - d/2, y + d/2] in each cell over d, the part
+    below ``grid.y_bottom`` folded into the first cell and the part above ``grid.depth``
+    into the last one, as in `project_to_cells`.
+    """
+    x, y = _check_positions(x, y)
+    n = x.size
+    nx, ny = grid.nx, grid.ny
+    d = np.broadcast_to(np.asarray(diameter, dtype=float), (n,))
+    if n and not np.all(d > 0.0):
+        raise ValueError("diameter must be > 0 m for every grain")
+    if n == 0:
+        return sparse.csr_array((0, ny * nx))
+    cells_x, weights_x = _x_stencil(grid, x, d)
+    half = 0.5 * d
+    y_c = np.clip(y, grid.y_bottom - half, grid.depth + half)
+    lo, hi = y_c - half, y_c + half
+    locate_faces = _locators(grid)[0]
+    j_lo = np.clip(locate_faces.last_below(lo), 0, ny - 1)
+    j_hi = np.clip(locate_faces.last_below(hi), 0, ny - 1)
+    span = int(np.max(j_hi - j_lo)) + 1
+    faces = grid.y_faces.copy()
+    faces[0], faces[-1] = -np.inf, np.inf  # fold what lies below the bottom or above the lid
+    rows, cols, vals = [], [], []
+    grain = np.arange(n)
+    for offset in range(span):
+        j = j_lo + offset
+        inside = j <= j_hi
+        jj = np.minimum(j, ny - 1)
+        w_y = np.where(inside, (np.minimum(hi, faces[jj + 1]) - np.maximum(lo, faces[jj])) / d, 0.0)
+        for k in range(cells_x.shape[0]):
+            rows.append(grain)
+            cols.append(jj * nx + cells_x[k])
+            vals.append(w_y * weights_x[k])
+    matrix = sparse.coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                              shape=(n, ny * nx))
+    return matrix.tocsr()
+
+
+def sphere_volume_in_cells(grid: Grid, x, y, diameter: float) -> np.ndarray:
+    """Volume of spheres that lies inside the fluid domain, per cell [m3], shape (ny, nx).
+
+    For frozen bed grains that the fluid domain reaches into (an erodible bed, whose fluid
+    bottom is the frozen crest): each sphere of centre (x, y) and diameter d is cut by
+    the y-faces into slices of volume pi [r^2 (z2 - z1) - (z2^3 - z1^3)/3] (z measured from
+    the centre, r = d/2); the parts below ``grid.y_bottom`` or above ``grid.depth`` are not
+    in the domain and are left out. Along x each slice is shared with the top-hat weights of
+    `project_to_cells`.
+    """
+    x, y = _check_positions(x, y)
+    out = np.zeros((grid.ny, grid.nx))
+    if x.size == 0:
+        return out
+    r = 0.5 * float(diameter)
+    d = np.full(x.size, float(diameter))
+    cells_x, weights_x = _x_stencil(grid, x, d)
+    faces = grid.y_faces
+    for j in range(grid.ny):
+        z1 = np.clip(faces[j] - y, -r, r)
+        z2 = np.clip(faces[j + 1] - y, -r, r)
+        slice_volume = np.pi * (r * r * (z2 - z1) - (z2**3 - z1**3) / 3.0)
+        if not np.any(slice_volume > 0.0):
+            continue
+        for k in range(cells_x.shape[0]):
+            out[j] += np.bincount(cells_x[k], weights=slice_volume * weights_x[k], minlength=grid.nx)
+    return out

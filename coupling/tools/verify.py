@@ -188,8 +188,9 @@ def check_momentum_exchange(workdir: Path, intervals: int = 10) -> dict:
             assert np.array_equal(np.sort(lmp.atom_array("id")[mobile]), np.sort(ids))
             p1 = (lmp.atom_array("rmass")[mobile][:, None] * lmp.atom_array("v")[mobile][:, :2]).sum(axis=0)
             drag_impulse = (p1 - p0) - mass.sum() * gravity * c.interval
-            scale = float(np.max(np.abs(drag_impulse)))
-            worst = max(worst, float(np.max(np.abs(drag_impulse + c.exchange.fluid))) / scale,
+            n = c.exchange.components  # the 1DV fluid has an x-momentum equation only
+            scale = float(np.max(np.abs(drag_impulse[:n])))
+            worst = max(worst, float(np.max(np.abs(drag_impulse[:n] + c.exchange.fluid[:n]))) / scale,
                         float(np.max(np.abs(drag_impulse - c.exchange.particles))) / scale)
         contacts = c.dem.grain_contacts()
     return _result("momentum_exchange", worst, 0.0, 1e-10, worst <= 1e-10,
