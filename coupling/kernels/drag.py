@@ -17,22 +17,23 @@ so the force is finite at u_r = 0 and tends to the Stokes drag 3 pi mu d u_r
 relative velocity once too often in its force equations; the form above is the
 dimensionally correct one, DESIGN §3.)
 
-Voidage correction for dense layers, Di Felice (1994)::
+Voidage correction for dense layers, Di Felice (1994) in its usual superficial form
+(as in CFDEMcoupling; DESIGN §4.1)::
 
-    F_D = F_single(u_r) * eps^(-chi),    eps = 1 - C,
-    chi = 3.7 - 0.65 exp(-(1.5 - log10 Re_p)^2 / 2).
+    F_D = 1/2 rho C_D(Re_s) A_2 d^2 |u_r| u_r alpha^(2 - chi),
+    Re_s = alpha |u_r| d / nu,
+    C_D(Re_s) = (0.63 + 4.8 Re_s^(-1/2))^2                (Dallavalle),
+    chi = 3.7 - 0.65 exp(-(1.5 - log10 Re_s)^2 / 2),
 
-Choices made here, so that the two laws differ only by the voidage factor:
+with alpha = 1 - C the fluid fraction at the grain and u_r the interstitial relative
+velocity (the fluid velocity of the RANS model). The Dallavalle coefficient is the one
+Di Felice's voidage function was fitted with; with C = 0 the law is the single-particle
+Dallavalle drag, not the reference law above. Written without a division by Re_s::
 
-* F_single is the reference single-particle law above (Di Felice used the
-  Dallavalle coefficient C_D = (0.63 + 4.8 Re_p^(-1/2))^2; the reference model's
-  C_D is kept so that the saltation and sheet-flow runs share one drag law).
-* u_r is the interstitial relative velocity (the fluid velocity of the RANS
-  model is the interstitial one) and Re_p = |u_r| d / nu is built from it. The
-  form written with the superficial velocity eps u_r carries an extra factor
-  eps^2 in F and eps in Re_p; it is not used. With C = 0 (eps = 1) the law is
-  identical to the single-particle law.
-* chi is evaluated at the same Re_p; as Re_p -> 0, chi -> 3.7.
+    F_D = (pi/8) rho nu d alpha^(1 - chi) (0.3969 Re_s + 6.048 Re_s^(1/2) + 23.04) u_r,
+
+finite at u_r = 0 (chi -> 3.7 as Re_s -> 0). The older interstitial form
+F_ref(u_r) alpha^(-chi) was 3-11 times too stiff in a packed bed and is not used.
 
 References
 ----------
@@ -61,8 +62,8 @@ class DragLaw:
     ----------
     name : str
         ``"reference"``: C_D = C_Dinf + 24/Re_p on an isolated grain.
-        ``"di_felice"``: the reference law times the Di Felice (1994) voidage
-        factor (1 - C)^(-chi); needs the voidage at each grain.
+        ``"di_felice"``: the superficial Di Felice (1994) law with the
+        Dallavalle coefficient (module docstring); needs the voidage at each grain.
     c_d_infinity : float
         Drag coefficient at high Reynolds number C_Dinf [-], default 0.4.
     """
@@ -149,16 +150,21 @@ def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "
         raise ValueError(f"u_rel must have shape (n, 2) or (n, 3), got {u_rel.shape}")
     d = np.asarray(diameter, dtype=float)
     speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
-    # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
-    coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
-    if law.name == "di_felice":
+    if law.name != "di_felice":
+        # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
+        coefficient = (0.125 * np.pi * density) * d * (law.c_d_infinity * d * speed + 24.0 * viscosity)
+    else:
         if voidage is None:
             raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
-        eps = np.asarray(voidage, dtype=float)
-        if np.any(~(eps > 0.0)) or np.any(eps > 1.0):
+        alpha = np.asarray(voidage, dtype=float)
+        if np.any(~(alpha > 0.0)) or np.any(alpha > 1.0):
             raise ValueError("voidage must lie in (0, 1] at every grain")
-        chi = di_felice_exponent(speed * d / viscosity)
-        coefficient = coefficient * eps ** (-chi)
+        re_s = alpha * speed * d / viscosity
+        chi = di_felice_exponent(re_s)
+        # 1/2 rho C_D(Re_s) A_2 d^2 |u_r| alpha^(2 - chi) with C_D |u_r| = (0.63^2 Re_s + 2 0.63 4.8
+        # Re_s^(1/2) + 4.8^2) nu/(alpha d): finite at u_r = 0
+        coefficient = ((0.125 * np.pi * density * viscosity) * d * alpha ** (1.0 - chi)
+                       * (0.3969 * re_s + 6.048 * np.sqrt(re_s) + 23.04))
     return np.broadcast_to(coefficient, speed.shape).copy()
 
 
@@ -241,9 +247,10 @@ def terminal_velocity(diameter: float, density_ratio: float, density: float, vis
         force = drag_force(np.array([[0.0, w]]), diameter, density, viscosity, law, voidage_arr)
         return force[0, 1] - weight
 
-    # Each of the two drag terms alone bounds w from above; the voidage factor only adds drag.
-    w_stokes = weight / (3.0 * np.pi * density * viscosity * diameter)
-    upper = w_stokes
-    if law.c_d_infinity > 0.0:
+    # Each drag term alone bounds w from above; the voidage factor alpha^(1 - chi) >= 1 only
+    # adds drag. The Stokes term is 24 nu/d (reference) or 23.04 nu/d (Dallavalle).
+    stokes_coefficient = 23.04 if law.name == "di_felice" else 24.0
+    upper = weight / (0.125 * np.pi * density * viscosity * diameter * stokes_coefficient)
+    if law.name != "di_felice" and law.c_d_infinity > 0.0:
         upper = min(upper, np.sqrt(weight / (0.5 * density * law.c_d_infinity * A_2 * diameter**2)))
     return float(brentq(imbalance, 0.0, 1.01 * upper, xtol=1e-14, rtol=1e-13))
