@@ -81,3 +81,16 @@ def test_verify_json_lists_every_check_and_they_pass():
     for c in checks:
         assert set(c) >= {"name", "measured", "expected", "tolerance", "passed"}
         assert c["passed"], c
+
+
+def test_verify_seepage_velocity_through_a_frozen_packed_bed():
+    """``bedload verify --only seepage_velocity``: the fluid with the implicit drag of the
+    superficial Di Felice law, driven through a frozen lattice (C = 0.5), against the force
+    balance alpha rho g sin(theta) = n_grains F_D(U, alpha) solved independently; the check's
+    own tolerance is 1 %, and a steady state of the discrete equations meets it far closer."""
+    proc = bedload("verify", "--json", "--only", "seepage_velocity")
+    (check,) = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert check["name"] == "seepage_velocity"
+    assert check["tolerance"] == 0.01
+    assert check["passed"], check
+    assert abs(check["measured"] / check["expected"] - 1.0) <= 1e-6

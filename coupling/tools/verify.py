@@ -23,6 +23,13 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   c_v, within 4 standard errors of the sample statistics.
 - ``clear_water_log_law``: the steady clear-water depth-mean velocity of case S1 against
   (u*/kappa)(ln(30 h/k_s) - 1).
+- ``seepage_velocity``: water driven by the body force g sin(theta) through a frozen packed
+  bed (a lattice of 5 mm grains at rest, C = 0.5, filling the fluid column over a no-slip
+  bottom), the k-epsilon fluid with the projected drag coefficient K of the Di Felice law
+  implicit in it, iterated to a steady state; the superficial velocity alpha U in the
+  middle of the bed against the one of the force balance
+  alpha rho g sin(theta) = (C / (A_3 d^3)) 1/2 rho C_D(Re_s) A_2 d^2 U^2 alpha^(2 - chi),
+  written out here and solved with Brent's method, within 1 %.
 """
 
 from __future__ import annotations
@@ -299,8 +306,88 @@ def check_clear_water_log_law() -> dict:
                    "depth-mean velocity of the steady clear-water solution, case S1")
 
 
+SEEPAGE_SOLID_FRACTION = 0.5  # of the frozen lattice [-]
+SEEPAGE_LAYERS = 12  # grain layers, one per fluid cell
+
+
+def seepage_balance_velocity(alpha: float, diameter: float, density: float, viscosity: float,
+                             body_acceleration: float) -> float:
+    """Interstitial velocity U [m/s] of water driven through a uniform packing of fluid
+    fraction ``alpha`` by the body force: alpha rho g sin(theta) equal to the drag of the
+    superficial Di Felice law per unit volume, written out here (not from
+    ``coupling.kernels.drag``), solved with Brent's method."""
+    from scipy.optimize import brentq
+
+    C = 1.0 - alpha
+    grains_per_volume = C / (math.pi / 6.0 * diameter**3)
+
+    def imbalance(U: float) -> float:
+        re_s = alpha * U * diameter / viscosity
+        chi = 3.7 - 0.65 * math.exp(-(1.5 - math.log10(re_s)) ** 2 / 2.0)
+        c_d = (0.63 + 4.8 / math.sqrt(re_s)) ** 2
+        drag = 0.5 * density * c_d * (math.pi / 4.0) * diameter**2 * U * U * alpha ** (2.0 - chi)
+        return grains_per_volume * drag - alpha * density * body_acceleration
+
+    return float(brentq(imbalance, 1e-9, 10.0, xtol=1e-15, rtol=1e-14))
+
+
+def check_seepage_velocity(max_steps: int = 4000) -> dict:
+    """Water through a frozen packed bed against the seepage velocity of the drag law (see
+    the module docstring). The grains sit on a lattice, one layer centred in each fluid cell
+    of height d, so that every cell holds the same solid fraction; they are at rest, and each
+    step takes the drag coefficient beta_i of the Di Felice law at the velocity the grain
+    sees (the fluid velocity gathered with the projection weights) and advances the fluid
+    with K = sum_i w_i beta_i / V_cell in its implicit operator, until U changes by less than
+    1e-12 relative in a step."""
+    from cfd.config import FlowConfig
+    from cfd.grid import Grid
+    from cfd.solver import FlowModel
+    from cfd.state import Sources
+
+    from coupling.kernels.drag import drag_coefficient
+    from coupling.kernels.exchange import projection_matrix, sphere_volume_in_cells
+
+    case = Case()
+    p, f = case.particles, case.flow
+    d = p.diameter
+    spacing = d * math.sqrt(math.pi / 6.0 / SEEPAGE_SOLID_FRACTION)  # C = (pi/6) d^3 / (spacing^2 d)
+    n_x, n_z = 10, 6
+    length, width = n_x * spacing, n_z * spacing
+    depth = 0.035  # the lid; the bottom lies SEEPAGE_LAYERS d below it, y_bottom = depth - 12 d < 0
+    grid = Grid(length_x=length, nx=1, depth=depth, ny=SEEPAGE_LAYERS, y_bottom=depth - SEEPAGE_LAYERS * d)
+    config = FlowConfig(slope=f.slope, depth=depth, density=f.density, viscosity=f.viscosity, gravity=f.gravity,
+                        bed="no_slip", sediment_density=p.density)
+    ix, iz, j = np.meshgrid(np.arange(n_x), np.arange(n_z), np.arange(SEEPAGE_LAYERS), indexing="ij")
+    x = ((ix + 0.5) * spacing).ravel()
+    y = grid.y_centres[j.ravel()]
+    n = x.size
+    volumes = grid.volumes(width)
+    C = sphere_volume_in_cells(grid, x, y, d) / volumes
+    weights = projection_matrix(grid, x, y, d)
+    model = FlowModel(grid, config)
+    zero = np.zeros((grid.ny, 1))
+    alpha_grains = 1.0 - weights @ C.ravel()
+    for step in range(1, max_steps + 1):
+        U_seen = weights @ model.state.U.ravel()
+        u_rel = np.column_stack([U_seen, np.zeros(n), np.zeros(n)])
+        beta = drag_coefficient(u_rel, d, f.density, f.viscosity, "di_felice", alpha_grains)
+        K = (weights.T @ beta).reshape(grid.ny, 1) / volumes
+        old = model.state.U
+        new = model.advance(0.5, Sources(F_x=zero, F_y=zero, S_k=zero, C=C, K=K))
+        if np.max(np.abs(new.U - old)) <= 1e-12 * np.max(np.abs(new.U)):
+            break
+    mid = grid.ny // 2
+    alpha = float(1.0 - C[mid, 0])
+    measured = alpha * float(new.U[mid, 0])
+    expected = alpha * seepage_balance_velocity(alpha, d, f.density, f.viscosity, f.gravity * f.slope)
+    return _result("seepage_velocity", measured, expected, 0.01, abs(measured / expected - 1.0) <= 0.01,
+                   f"superficial velocity in the middle of a frozen lattice (C = {1 - alpha:.4f}, "
+                   f"{SEEPAGE_LAYERS} layers of d = {d} m) after {step} fluid steps; expected: the force "
+                   "balance of the superficial Di Felice law written out, Brent's method")
+
+
 CHECKS = ("free_fall", "restitution", "settling_velocity", "momentum_exchange", "volume_projection",
-          "fluctuation_stress", "clear_water_log_law")
+          "fluctuation_stress", "clear_water_log_law", "seepage_velocity")
 
 
 def run_checks(only: list[str] | None = None) -> list[dict]:
@@ -326,6 +413,8 @@ def run_checks(only: list[str] | None = None) -> list[dict]:
             out.extend(check_fluctuations())
         if "clear_water_log_law" in wanted:
             out.append(check_clear_water_log_law())
+        if "seepage_velocity" in wanted:
+            out.append(check_seepage_velocity())
     return out
 
 
