@@ -6,6 +6,7 @@ the tolerances are stated where they are used.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import threading
@@ -215,3 +216,46 @@ def test_two_way_coupling_slows_the_flow_and_the_budget_closes(tmp_path):
     assert U_coupled < 0.98 * U_clear
     assert budget["particles"] < -0.02 * budget["body"]  # the grains hold the fluid back
     assert abs(budget["residual"]) < 0.01, budget
+
+
+@pytest.mark.slow
+def test_dense_erodible_two_way_run_exchanges_momentum_exactly_and_stays_stable(tmp_path):
+    """Issue 11: a dense, colliding, erodible bed under the two-way k-epsilon flow (collision
+    model, superficial Di Felice drag, two mobile layers on the frozen one, the fluid domain
+    reaching into the deposit), 1 s simulated. In every interval the momentum the fluid
+    equation applied (``cfd.state.AppliedExchange``, from its own terms) equals minus the drag
+    impulse LIGGGHTS gave the grains (the half-kick accounting that ``momentum_exchange``
+    verifies against the engine), to 1e-10 relative; the run stays stable: finite fields, the
+    flow no faster than twice the initial log law, no grain lost, and a deposit that holds the
+    fluid: K/(rho alpha) above 10/s in its cells (about 70/s with the superficial law)."""
+    case = small_case(particles={"model": "collision", "drag_law": "di_felice"},
+                      bed={"kind": "erodible", "erodible_layers": 2},
+                      domain={"length_x": 0.05, "width": 0.03},
+                      flow={"slope": 0.035, "depth": 0.04}, supply={"q_s": 0.0})
+    assert case.coupling.flow == "kepsilon" and case.coupling.two_way
+    rho = case.flow.density
+    worst, stiffness = 0.0, 0.0
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
+        assert c.fluid_first and c.grid.y_bottom < 0.0
+        assert c.frozen_volume.sum() > 0.0  # the frozen grains' tops are counted in C
+        U_bound = 2.0 * float(np.max(c.flow.state.U))  # the initial log law above the deposit
+        while c.time < 1.0 - 1e-9:
+            c.step()
+            error = c.exchange.relative_error
+            worst = max(worst, error)
+            assert error <= 1e-10, (c.time, error)
+            alpha = 1.0 - c.sources.C
+            stiffness = max(stiffness, float(np.max(c.sources.K / (rho * alpha))))
+            s = c.flow.state
+            assert np.all(np.isfinite(s.U)) and np.all(np.isfinite(s.k)) and np.all(np.isfinite(s.eps))
+            assert float(np.max(np.abs(s.U))) <= U_bound, (c.time, float(np.max(np.abs(s.U))))
+        assert c.grains_lost == 0
+        contacts = c.dem.grain_contacts()
+        assert contacts > 20  # colliding (the saltation model has none; about 80 here)
+        assert c.exchange_record.max == worst and c.exchange_record.cumulative <= 1e-10
+        logging.getLogger(__name__).info(
+            "dense erodible run: max exchange error %.3g, cumulative %.3g, max K/(rho alpha) %.3g 1/s, "
+            "%d contacts, max U %.4f m/s", worst, c.exchange_record.cumulative, stiffness, contacts,
+            float(np.max(c.flow.state.U)))
+    # a deposit: the drag relaxation rate of the fluid [1/s]
+    assert stiffness > 10.0, stiffness
