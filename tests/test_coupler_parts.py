@@ -249,13 +249,19 @@ def test_column_budget_sums_the_terms_of_the_depth_integrated_momentum_equation(
         alpha = 1.0 - C[n]
         body += g_s * sum(sum(alpha[j, i] for i in range(3)) / 3 * dy[j] for j in range(5))
         U1 = [0.5 * (U[n + 1][0, i] + U[n + 1][0, (i + 1) % 3]) for i in range(3)]  # first centres
-        wall += sum(alpha[0, i] * (0.05 * u) * abs(0.05 * u) for i, u in enumerate(U1)) / 3
+        wall += sum(0.5 * (alpha[0, i] + alpha[0, (i - 1) % 3]) * (0.05 * u) * abs(0.05 * u)
+                    for i, u in enumerate(U1)) / 3
         particles += sum(sum(f_x[n][j, i] / rho for i in range(3)) / 3 * dy[j] for j in range(5))
     body, wall, particles = body / 5, wall / 5, particles / 5
-    # column momentum int alpha U dy, the start with alpha = 1 (no step yet), the end with the last C
-    column = [sum(sum(u[j, i] * a[j, i] for i in range(3)) / 3 * dy[j] for j in range(5))
-              for u, a in ((U[0], np.ones((5, 3))), (U[5], 1.0 - C[4]))]
-    tendency = (column[1] - column[0]) / (5 * dt)
+    # the tendency: the inertia int alpha dU dy of every step, with the alpha of that step at the
+    # x-faces (the mean of the two cells beside each face, periodic)
+    change = 0.0
+    for n in range(5):
+        alpha = 1.0 - C[n]
+        for j in range(5):
+            change += sum(0.5 * (alpha[j, i] + alpha[j, (i - 1) % 3]) * (U[n + 1][j, i] - U[n][j, i])
+                          for i in range(3)) / 3 * dy[j]
+    tendency = change / (5 * dt)
     assert got["intervals"] == 5
     assert got["body"] == pytest.approx(body, rel=ROUND_OFF)
     assert got["wall"] == pytest.approx(wall, rel=ROUND_OFF)

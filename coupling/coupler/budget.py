@@ -10,7 +10,9 @@ the rough-wall shear (zero on an erodible bed, whose no-slip bottom lies below t
 and f_x the particle force per unit mixture volume on the fluid, as the fluid equation
 applied it (``cfd.state.AppliedExchange``). ``ColumnBudget`` sums the body, wall and
 particle terms after every fluid step of a window and compares their means with the
-tendency of the window.
+tendency of the window, summed step by step as int alpha (U_new - U_old) dy with the alpha
+of each step: the fluid equation's inertia alpha dU/dt, with C frozen over a step (the
+change of int alpha U between two steps also holds U d alpha, which no term balances).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from cfd.diagnostics import cell_velocity
+from cfd.operators import to_x_faces
 
 
 class ColumnBudget:
@@ -34,8 +37,8 @@ class ColumnBudget:
     ----------
     window : dict or None
         The sums of the current window: ``n`` (fluid steps), ``body``, ``wall``,
-        ``particles`` (sums of the terms), ``start`` (column momentum at the start [m2/s]),
-        ``t0`` (its time [s]); None until a window starts.
+        ``particles`` (sums of the terms), ``start`` (the sum of the steps' int alpha dU dy
+        [m2/s], 0 at the start), ``t0`` (its time [s]); None until a window starts.
     """
 
     def __init__(self, grid, flow, body_acceleration: float, rough_wall: bool):
@@ -44,30 +47,29 @@ class ColumnBudget:
         self.body_acceleration = body_acceleration
         self.rough_wall = rough_wall
         self.window: dict | None = None
-        self.fraction = np.ones((grid.ny, grid.nx))
-
-    def column_momentum(self) -> float:
-        """x- and depth-integrated alpha U per unit bed area, averaged along x [m2/s]."""
-        return float(np.sum((self.fraction * self.flow.state.U).mean(axis=1) * self.grid.dy))
+        self.previous_U = np.array(flow.state.U)
 
     def reset(self, time: float) -> None:
         """Start a new window at ``time`` [s]."""
-        self.window = {"n": 0, "body": 0.0, "wall": 0.0, "particles": 0.0,
-                       "start": self.column_momentum(), "t0": time}
+        self.window = {"n": 0, "body": 0.0, "wall": 0.0, "particles": 0.0, "start": 0.0, "t0": time}
+        self.previous_U = np.array(self.flow.state.U)
 
     def accumulate(self, applied, concentration: np.ndarray, density: float, time: float) -> None:
         """Add the terms of the fluid step just taken: ``applied`` the particle force it
         applied (``cfd.state.AppliedExchange``, None in one-way runs), ``concentration`` the
         solid fraction of the step (a window starts at ``time`` if none has)."""
-        self.fraction = 1.0 - np.asarray(concentration)
         if self.window is None:
             self.reset(time)
+        fraction = 1.0 - np.asarray(concentration)
         b = self.window
-        b["body"] += self.body_acceleration * float(np.sum(self.fraction.mean(axis=1) * self.grid.dy))
+        U = self.flow.state.U
+        b["start"] += float(np.sum((to_x_faces(fraction) * (U - self.previous_U)).mean(axis=1) * self.grid.dy))
+        self.previous_U = np.array(U)
+        b["body"] += self.body_acceleration * float(np.sum(fraction.mean(axis=1) * self.grid.dy))
         if self.rough_wall:
             U1 = cell_velocity(self.flow.state.U, self.flow.state.V)[0][0]
             u_star = self.flow.wall_shear_velocity(U1)
-            b["wall"] += float(np.mean(self.fraction[0] * u_star * np.abs(u_star)))
+            b["wall"] += float(np.mean(to_x_faces(fraction)[0] * u_star * np.abs(u_star)))
         if applied is not None:
             b["particles"] += float(np.sum((applied.force_x / density).mean(axis=1) * self.grid.dy))
         b["n"] += 1
@@ -83,7 +85,7 @@ class ColumnBudget:
         wall = b["wall"] / n
         particles = b["particles"] / n
         elapsed = time - b["t0"]
-        tendency = (self.column_momentum() - b["start"]) / elapsed if elapsed > 0 else 0.0
+        tendency = b["start"] / elapsed if elapsed > 0 else 0.0
         return {"body": body, "wall": wall, "particles": particles, "tendency": tendency,
                 "steady_residual": (body - wall + particles) / body,
                 "residual": (body - wall + particles - tendency) / body, "intervals": b["n"]}

@@ -538,7 +538,7 @@ class Coupler:
                                  None if exchange["fluid"] is None else np.array(exchange["fluid"]),
                                  int(exchange["components"]))
         self.exchange_record.load_state_dict(state["exchange_record"])
-        self.budget.fraction = 1.0 - self.sources.C
+        self.budget.previous_U = np.array(self.flow.state.U)
         self._dem_time0 = float(state["dem_time0"])
         budget = state["budget"]
         if budget is not None:
