@@ -76,7 +76,9 @@ class CouplingConfig:
     interval : float
         Coupling interval [s]; a whole number of DEM steps.
     source_window : float
-        Time constant of the running average of the particle sources [s].
+        Time constant of the running average of the grain volume (C) and the turbulence
+        source S_k [s]; the drag is not averaged (it enters the fluid as the interval's
+        semi-implicit K (U_p - U), exactly minus what the grains receive).
     two_way : bool
         Let the particles act on the fluid.
     flow : str
