@@ -4,21 +4,27 @@ One coupling interval (DESIGN 5), of length dt_c = n_DEM dt_DEM, is ``Coupler.st
 
 1. read the mobile grains from LIGGGHTS (zero-copy views, fetched anew each interval);
 2. interpolate U, V, k, eps, nu_t, dU/dy to the grains; draw the turbulent fluctuations;
-3. compute the drag F_D = 1/2 rho C_D A_2 d^2 |u_r| u_r, u_r = U + u' - u_p (held over the
-   interval implicitly in the grain velocity: ``grains.implicit_drag``), and write it to the
-   drag hook;
-4. advance LIGGGHTS n_DEM steps;
-5. project to the cells: the impulse each grain received from the drag, the grain volumes
-   and the particle turbulence source;
-6. average the sources in time (``sources.SourceAverage``) and advance the fluid by dt_c;
+3. compute each grain's drag coefficient beta_i = |F_D,i| / |u_r,i| at the current relative
+   velocity u_r = U + u' - u_p (implicit in the grain velocity: ``grains.implicit_drag``),
+   so that its drag is F_i = beta_i (U_i - target_i), linear in the fluid velocity;
+5. (two-way) project to the cells with the weights w_i of the projection: K = sum w_i beta_i
+   / V_cell, K U_p = sum w_i beta_i target_i / V_cell, the grain volumes and the particle
+   turbulence source;
+6. (two-way) advance the fluid by dt_c with -K U in its implicit operator; the grains then
+   get the drag of the new fluid velocity, gathered with the same weights (the fluid first,
+   DESIGN 5), written to the drag hook;
+4. advance LIGGGHTS n_DEM steps (in one-way runs the fluid step and the grain volumes of
+   5-6 come after it, or beside it: the grains do not change the fluid);
 7. record statistics (the callers' business: interval hooks, ``coupling.driver.statistics``).
 
 Momentum exchange. Velocity Verlet gives the first half-kick of a run with the force of
-the previous step (``grains.interval_impulse``); the coupler accounts for exactly that, so
-the impulse the fluid loses in an interval is the impulse LIGGGHTS gave the grains, to
-round-off (the spanwise drag component has no counterpart in the spanwise-averaged fluid;
-its mean vanishes by symmetry). The source averaging delivers the instantaneous total
-force every interval (averaged shape, exact momentum).
+the previous step (``grains.interval_impulse``); the fluid's share of the interval's drag is
+(n - 1/2)/n of K and the previous drag for the other half step, so the impulse the fluid
+equation applied in an interval (``cfd.state.AppliedExchange``, from its own terms) is minus
+the impulse LIGGGHTS gave the grains, to round-off, x for the 1DV model (its bed-normal
+force goes into the hydrostatic pressure), x and y when nx > 1 (the spanwise drag
+component has no counterpart in the spanwise-averaged fluid; its mean vanishes by
+symmetry). ``Coupler.exchange`` holds the last interval, ``Coupler.exchange_record`` the run.
 
 The collaborators, each in its own module:
 
@@ -26,13 +32,14 @@ The collaborators, each in its own module:
   their fluctuations from its own random stream (seeded with the rank); the held eddy of a
   grain that moved to another rank goes with it (``coupling.kernels.handover``); every rank
   advances an identical fluid.
-- ``overlap.OverlapWorker`` (``run.overlap``, serial runs): steps 5 and 6 use only what
-  steps 1-3 read and computed, never the engine, so a worker thread does them, the fluid
-  fields of the next interpolation and the interval hooks while LIGGGHTS runs step 4 in the
-  calling thread. The order of every floating-point operation is that of the sequential
-  step: the results are bit-identical (``tests/test_coupling.py``). On several MPI ranks
-  every core runs a rank, and the reductions of step 5 would meet LIGGGHTS' own on the same
-  communicator, so there the step is sequential.
+- ``overlap.OverlapWorker`` (``run.overlap``, serial runs): what of an interval uses only
+  what steps 1-6 read and computed, never the engine (the fluid fields of the next
+  interpolation, the interval hooks, and in one-way runs the fluid step), a worker thread
+  does while LIGGGHTS runs step 4 in the calling thread. The order of every floating-point
+  operation is that of the sequential step: the results are bit-identical
+  (``tests/test_coupling.py``). On several MPI ranks every core runs a rank, and the
+  reductions would meet LIGGGHTS' own on the same communicator, so there the step is
+  sequential.
 - ``timing.Timings``: ``Coupler.timings`` accumulates the wall time [s] of ``step`` spent in
   the calling thread in the DEM (``run N``), in the exchange (reading the grains,
   interpolation, fluctuations, drag, and without overlap projection, reduction over the

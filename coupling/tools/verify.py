@@ -13,7 +13,7 @@ Each check returns ``{"name", "measured", "expected", "tolerance", "passed", "de
   `settling_velocity_from_force_balance`), not from ``coupling.kernels.drag``.
 - ``momentum_exchange``: grains in flight under the two-way k-epsilon flow; over every
   interval the change of the grains' momentum measured in LIGGGHTS, less gravity, equals
-  the impulse the fluid lost.
+  minus the impulse the fluid equation applied (x; the 1DV fluid has no V equation).
 - ``volume_projection``: the projection of the grain volumes (grains straddling cells,
   the periodic seam and the bed) conserves the total.
 - ``fluctuation_stress``, ``fluctuation_sigma_u``, ``fluctuation_sigma_v`` (one result each
