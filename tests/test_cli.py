@@ -94,3 +94,20 @@ def test_verify_seepage_velocity_through_a_frozen_packed_bed():
     assert check["tolerance"] == 0.01
     assert check["passed"], check
     assert abs(check["measured"] / check["expected"] - 1.0) <= 1e-6
+
+
+def test_a_one_way_run_says_that_nothing_is_exchanged(tmp_path):
+    """Under the imposed log law the grains do not act on the fluid: the summary says so
+    instead of reporting a zero mismatch (issue 11)."""
+    case = tmp_path / "oneway.toml"
+    case.write_text('name = "oneway"\n[flow]\nslope = 0.03\ndepth = 0.0385\n'
+                    '[domain]\nlength_x = 0.05\nwidth = 0.03\n[coupling]\nflow = "log_law"\n'
+                    '[supply]\nq_s = 5.21e-4\ninitial_grains = 10\ncontrol = false\n'
+                    'min_spinup = 0.0\nmax_spinup = 0.05\n')
+    proc = bedload("run", str(case), "--sim-time", "0.1", "--out", str(tmp_path / "run"), "--json",
+                   "--no-progress")
+    s = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert s["flow"] == "log_law"
+    assert s["momentum_exchange"] == "none (one-way)"
+    for key in ("momentum_exchange_error", "momentum_exchange_max", "momentum_exchange_cumulative"):
+        assert s[key] is None, key
