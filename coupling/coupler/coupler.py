@@ -440,6 +440,14 @@ class Coupler:
                                S_k=work / (self.case.flow.density * V), C=self.concentration,
                                K=K, U_p=U_p, V_p=V_p)
 
+    def particle_force_x(self) -> np.ndarray:
+        """Force per unit mixture volume the grains exerted on the fluid along x in the last
+        interval [N/m3], shape (ny, nx): what the fluid equation applied (zero in one-way
+        runs, where nothing is exchanged)."""
+        if self.applied is None:
+            return np.zeros((self.grid.ny, self.grid.nx))
+        return self.applied.force_x
+
     # -- hooks and fields ------------------------------------------------------------------
     def add_interval_hook(self, hook) -> None:
         """Call ``hook(coupler)`` once per interval, after the fluid step and before ``step``

@@ -294,7 +294,7 @@ class Run:
                "V": fields["V"].mean(axis=1), "k": st.k.mean(axis=1),
                "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
                "reynolds_stress": reynolds.mean(axis=1), "C": c.sources.C.mean(axis=1),
-               "F_x": c.sources.F_x.mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
+               "F_x": c.particle_force_x().mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
                "U_mean": depth_mean_velocity(c.grid, U_c, c.flow_config), "u_star_bed": float(np.mean(u_star)), "q_s": q,
                "n_mobile": n_mobile}
         self.phase.records.append({k: row[k] for k in ("time", "phase", "U_mean", "u_star_bed", "q_s", "n_mobile")})

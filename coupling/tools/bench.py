@@ -264,7 +264,7 @@ def _record_profile(c, out, q: float) -> None:
                             "k": st.k.mean(axis=1), "eps": st.eps.mean(axis=1),
                             "nu_t": fields["nu_t"].mean(axis=1),
                             "reynolds_stress": (fields["nu_t"] * fields["dUdy"]).mean(axis=1),
-                            "C": c.sources.C.mean(axis=1), "F_x": c.sources.F_x.mean(axis=1),
+                            "C": c.sources.C.mean(axis=1), "F_x": c.particle_force_x().mean(axis=1),
                             "S_k": c.sources.S_k.mean(axis=1), "q_s": q})
 
 
