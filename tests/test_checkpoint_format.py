@@ -1,6 +1,6 @@
 """Checkpoints without pickle (issue 14, point 2): the state file holds plain data only.
 
-``checkpoint/state.h5`` (format version 2, ``coupling.driver.checkpoint``) is written from
+``checkpoint/state.h5`` (format version 3, ``coupling.driver.checkpoint``) is written from
 nested dicts and lists of str, int, float, bool, None and numpy arrays, and read back
 without executing anything. A crafted state file -- a pickle in its place, or an HDF5
 file with an object reference or an opaque blob -- must end ``bedload run --resume`` with
@@ -108,7 +108,7 @@ def test_the_writer_refuses_anything_else_naming_the_key(tmp_path, value, where,
 
 
 def _crafted(path: Path, build) -> Path:
-    """A valid version-2 file, then changed by ``build(h5)``."""
+    """A valid file of the current version, then changed by ``build(h5)``."""
     write_state(path, {"restart_file": RESTART, "time": 1.0, "coupler": [{"x": np.zeros(2)}]})
     with h5py.File(path, "a") as h5:
         build(h5)
@@ -210,7 +210,7 @@ def test_a_version_1_pickle_checkpoint_is_not_loaded_and_names_both_versions(tmp
     (run_dir / "checkpoint" / "state.pkl").write_bytes(payload(victim))
     line = _one_error_line(_resume(run_dir))
     assert "has format version 1" in line and f"reads format version {FORMAT_VERSION}" in line
-    assert FORMAT_VERSION == 2
+    assert FORMAT_VERSION == 3  # 2: before the coupler state of issue 11
     assert not victim.exists()
 
 
@@ -221,7 +221,7 @@ def test_a_checkpoint_of_format_version_99_names_both_versions(tmp_path):
     with h5py.File(state, "a") as h5:
         h5.attrs["format_version"] = np.int64(99)
     line = _one_error_line(_resume(run_dir))
-    assert "has format version 99; this version of bedload reads format version 2" in line
+    assert f"has format version 99; this version of bedload reads format version {FORMAT_VERSION}" in line
 
 
 def test_a_crafted_state_file_with_an_object_reference_ends_with_exit_2(tmp_path):
