@@ -296,7 +296,7 @@ class Run:
                "V": fields["V"].mean(axis=1), "k": st.k.mean(axis=1),
                "eps": st.eps.mean(axis=1), "nu_t": fields["nu_t"].mean(axis=1),
                "reynolds_stress": reynolds.mean(axis=1), "C": c.sources.C.mean(axis=1),
-               "F_x": c.sources.F_x.mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
+               "F_x": c.particle_force_x().mean(axis=1), "S_k": c.sources.S_k.mean(axis=1),
                "U_mean": depth_mean_velocity(c.grid, U_c, c.flow_config), "u_star_bed": float(np.mean(u_star)), "q_s": q,
                "n_mobile": n_mobile}
         self.phase.records.append({k: row[k] for k in ("time", "phase", "U_mean", "u_star_bed", "q_s", "n_mobile")})
@@ -558,7 +558,7 @@ class Run:
             "n_hops": int(stats.get("n_hops", 0)),
             "grain_contacts": float(stats.get("grain_contacts", 0.0)),
             "steady_state": steadiness(q_series, U_means),
-            "momentum_exchange_error": float(c.exchange.relative_error),
+            **_exchange_summary(c),
             "grains_lost": int(c.grains_lost),
             "momentum_budget": c.momentum_budget() if self.measuring else None,
             "wall_time": round(wall, 3),
@@ -611,6 +611,19 @@ def raise_engine_error_on_rank(lmp: Liggghts, rank: int) -> None:
     lmp.command(f"variable bedload_fault atom 1.0/(id-{target})")
     lmp.command("dump bedload_fault all custom 1 /dev/null id v_bedload_fault")
     lmp.command("run 0 pre yes post no")
+
+
+def _exchange_summary(coupler) -> dict:
+    """The momentum exchanged between the phases: the fluid's side measured from what its
+    equation applied, against minus the drag impulse LIGGGHTS gave the grains, relative;
+    ``momentum_exchange_error`` of the last interval, ``_max`` over the run's intervals and
+    ``_cumulative`` over the run. In one-way runs nothing is exchanged: all None."""
+    record = coupler.exchange_record
+    if not coupler.fluid_first:
+        return {"momentum_exchange": "none (one-way)", "momentum_exchange_error": None,
+                "momentum_exchange_max": None, "momentum_exchange_cumulative": None}
+    return {"momentum_exchange": "two-way", "momentum_exchange_error": coupler.exchange.relative_error,
+            "momentum_exchange_max": record.max, "momentum_exchange_cumulative": record.cumulative}
 
 
 def _keep_previous_log(path: Path) -> None:
