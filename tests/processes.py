@@ -70,3 +70,14 @@ def wait_for_log(run_dir: Path, text: str, proc: subprocess.Popen, timeout: floa
             raise AssertionError(f"the run ended before {text!r}: {proc.stderr.read()}")
         time.sleep(0.05)
     raise AssertionError(f"{text!r} did not appear in {log}")
+
+
+def numbers(summary: dict, prefix: str = "") -> dict:
+    """Every numeric leaf of a summary, with dotted keys (wall_time left out)."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(numbers(value, prefix + key + "."))
+        elif key != "wall_time" and (value is None or isinstance(value, (int, float))):
+            out[prefix + key] = value
+    return out

@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.processes import bedload_run, finish, wait_for_log
+from tests.processes import bedload_run, numbers, finish, wait_for_log
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,17 +46,6 @@ checkpoint_every = 0.5
 
 def bedload(*args, **kw):
     return bedload_run(*args, **kw)
-
-
-def numbers(summary: dict, prefix: str = "") -> dict:
-    """Every numeric leaf of a summary, with dotted keys (wall_time left out)."""
-    out = {}
-    for key, value in summary.items():
-        if isinstance(value, dict):
-            out.update(numbers(value, prefix + key + "."))
-        elif key != "wall_time" and (value is None or isinstance(value, (int, float))):
-            out[prefix + key] = value
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -41,7 +41,7 @@ import pytest
 
 h5py = pytest.importorskip("h5py")
 
-from tests.processes import bedload_run, child_environment, finish, small_saltation_case, wait_for_log  # noqa: E402
+from tests.processes import bedload_run, numbers, child_environment, finish, small_saltation_case, wait_for_log  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,17 +89,6 @@ def assert_nothing_left(run_dir: Path) -> None:
     while processes_of(run_dir) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_of(run_dir) == {}, "processes of the run are left"
-
-
-def numbers(summary: dict, prefix: str = "") -> dict:
-    """Every numeric leaf of a summary, with dotted keys (wall_time left out)."""
-    out = {}
-    for key, value in summary.items():
-        if isinstance(value, dict):
-            out.update(numbers(value, prefix + key + "."))
-        elif key != "wall_time" and (value is None or isinstance(value, (int, float))):
-            out[prefix + key] = value
-    return out
 
 
 @pytest.fixture(scope="module")
