@@ -70,7 +70,7 @@ from coupling.config.case import Case
 from coupling.config.settings import FlowKind
 from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.fields import FluidFieldCache
-from coupling.coupler.grains import GrainCount, GrainSample, NonDragForces, implicit_drag, interval_impulse
+from coupling.coupler.grains import GrainCount, GrainSample, NonDragForces, implicit_in_grain_velocity, interval_impulse
 from coupling.coupler.overlap import OverlapWorker
 from coupling.coupler.ranks import Ranks
 from coupling.coupler.sources import Exchange, ExchangeRecord, SourceAverage, cell_concentration
@@ -82,7 +82,7 @@ from coupling.kernels.drag import drag_coefficient
 from coupling.kernels.exchange import interpolate_stack, projection_matrix, sphere_volume_in_cells
 from coupling.kernels.handover import hand_over
 
-__all__ = ["Coupler", "Exchange", "GrainSample", "implicit_drag"]
+__all__ = ["Coupler", "Exchange", "GrainSample"]
 
 log = logging.getLogger(__name__)
 
@@ -315,7 +315,7 @@ class Coupler:
         current relative velocity, and the velocity its drag pulls the fluid towards.
 
         With ``drag_integration = "implicit"`` the drag is implicit in the grain velocity
-        (``grains.implicit_drag``): beta becomes beta / (1 + dt beta/m) and the target
+        (``grains.implicit_in_grain_velocity``): beta becomes beta / (1 + dt beta/m) and the target
         u_p - u' + dt G/m (G the mean non-drag force of the last interval), so that
         F = beta (U + u' - u_p - dt G/m) / (1 + dt beta/m) is linear in the fluid velocity U.
         """
@@ -335,9 +335,8 @@ class Coupler:
         if self.case.coupling.drag_integration == "implicit" and n:
             mass = self.lmp.atom_array("rmass")[grains.rows]
             other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval)
-            ratio = self.interval * beta / mass
-            beta = beta / (1.0 + ratio)
-            target += other * (self.interval / mass)[:, None]
+            beta, shift = implicit_in_grain_velocity(beta, mass, other, self.interval)
+            target += shift
         return _Drag(beta, target, previous, u_mean_rel, u_f, v_f, voidage)
 
     def _write_drag(self, grains: _Grains, at: dict, drag: _Drag, seen: np.ndarray) -> None:

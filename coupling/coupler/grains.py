@@ -76,8 +76,32 @@ def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, oth
     """
     speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
     magnitude = np.sqrt(np.einsum("ij,ij->i", explicit, explicit))
-    ratio = np.divide(interval * magnitude, mass * speed, out=np.zeros_like(speed), where=speed > 0.0)
-    return (explicit - ratio[:, None] * other) / (1.0 + ratio[:, None])
+    beta = np.divide(magnitude, speed, out=np.zeros_like(speed), where=speed > 0.0)
+    implicit_beta, shift = implicit_in_grain_velocity(beta, mass, other, interval)
+    # beta'/beta = 1/(1 + dt beta/m); F = (F_exp - (dt beta/m) G)/(1 + dt beta/m)
+    factor = np.divide(implicit_beta, beta, out=np.ones_like(beta), where=beta > 0.0)
+    return explicit * factor[:, None] - implicit_beta[:, None] * shift
+
+
+def implicit_in_grain_velocity(beta: np.ndarray, mass: np.ndarray, other: np.ndarray,
+                               interval: float) -> tuple[np.ndarray, np.ndarray]:
+    """The drag coefficient and the shift of the grain velocity that make a drag
+    F = beta u_r, held over an interval, implicit in the grain velocity (``implicit_drag``
+    in coefficient form, as the coupler uses it: F = beta' (U + u' - u_p - shift), linear in
+    the fluid velocity U).
+
+    beta' = beta / (1 + dt beta/m) and shift = dt G/m, with G the mean non-drag force of the
+    last interval (``NonDragForces``).
+
+    Parameters
+    ----------
+    beta : (n,) drag coefficient |F_D| / |u_r| at the current relative velocity [kg/s]
+    mass : (n,) DEM mass of the grains [kg]
+    other : (n, 3) mean non-drag force over the last interval [N]
+    interval : coupling interval [s]
+    """
+    ratio = interval * beta / mass
+    return beta / (1.0 + ratio), other * (interval / mass)[:, None]
 
 
 def interval_impulse(force: np.ndarray, previous: np.ndarray, steps: int, timestep: float,
