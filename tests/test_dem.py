@@ -328,3 +328,24 @@ def test_floor_is_moved_just_below_the_frozen_layer(lmp, tmp_path, layout):
     assert len(floors) == 2  # the one the bed was built on, and the moved one
     y_floor = float(floors[-1][floors[-1].index("yplane") + 1])
     assert lowest - y_floor == pytest.approx(0.01 * d, rel=1e-9)
+
+
+@pytest.mark.parametrize("youngs_modulus", [1.0e6, 7.0e10])
+def test_engine_accepts_moduli_outside_its_si_defaults(lmp, youngs_modulus):
+    """LIGGGHTS 3.8 refuses E < 5 MPa and E > 1 GPa in SI units unless told (``soft_particles``,
+    ``hard_particles`` in dem_inputs/common.in); ``particles.youngs_modulus`` allows 1e4-1e12 Pa.
+    Softer (SF1's 1.5 MPa) and glass-stiff grains (70 GPa, the stiffness check's 10 x steps)
+    must both reach the engine: the bed is built and a grain falls onto it and rebounds."""
+    from coupling.config.settings import BedConfig, DemConfig, DomainConfig
+    from coupling.engine.bed import GranularBed
+
+    bed = GranularBed(lmp, ParticleConfig(youngs_modulus=youngs_modulus, restitution=0.8, streamwise_gravity=False),
+                      BedConfig(), DomainConfig(length_x=0.05, width=0.03), DemConfig(timestep=2.0e-7),
+                      FluidFacts(slope=0.03, depth=0.0385), seed=1)
+    bed.build()
+    target = _highest_bed_grain(lmp)
+    gid = new_grain(bed, target + [0.0, 1.05 * bed.particles.diameter, 0.0], (0.0, -0.3, 0.0))
+    bed.run(1, setup=True)
+    bed.run(10000)  # 2 ms: a Hertz contact lasts 0.9 ms at 1 MPa and 10 us at 70 GPa here
+    v_y = lmp.atom_array("v")[rows_by_id(lmp, [gid])[0], 1]
+    assert v_y > 0.0, f"the grain did not rebound (v_y = {v_y} m/s)"
