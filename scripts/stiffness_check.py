@@ -84,7 +84,8 @@ def compare(base: dict, stiff: dict, bound: float = BOUND) -> list[dict]:
 
 def run_pair(case: Case, out: Path, factor: float = FACTOR, progress: bool = False) -> dict:
     """Run ``case`` at its E and at ``factor`` E into ``out/E`` and ``out/10E``; the two
-    summaries and the comparison."""
+    summaries and the comparison. (With ``--base-factor F`` the script passes a case
+    already stiffened F times: a candidate default checked against ``factor`` times itself.)"""
     summaries = {}
     for label, variant in (("E", case), ("10E", stiffened(case, factor))):
         summary = Run(variant, out / label, progress=progress, force=True).execute()
@@ -110,7 +111,7 @@ def table(results: list[dict]) -> str:
         for row in r["rows"]:
             interval = (f"[{_fmt(100 * row['low'], '+.2f')}, {_fmt(100 * row['high'], '+.2f')}] %"
                         if row["low"] is not None else "-")
-            lines.append(f"| {r['case']} | {r['model']} | {row['quantity']} | {_fmt(row['E'], '.4g')} "
+            lines.append(f"| {r['case']} (E = {r['youngs_modulus']:.3g} Pa) | {r['model']} | {row['quantity']} | {_fmt(row['E'], '.4g')} "
                          f"+- {_fmt(row['E_stderr'], '.2g')} | {_fmt(row['10E'], '.4g')} +- {_fmt(row['10E_stderr'], '.2g')} "
                          f"| {_fmt(None if row['difference'] is None else 100 * row['difference'], '+.2f')} % "
                          f"| {interval} | {row['verdict']} |")
@@ -127,6 +128,9 @@ def main(argv=None) -> int:
     parser.add_argument("--grains", type=int, default=None, help="fixed mobile-grain count (no supply control)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--factor", type=float, default=FACTOR)
+    parser.add_argument("--base-factor", type=float, default=1.0,
+                        help="run the pair at F E and F factor E (a candidate default E' = F E checked "
+                             "against factor E'; the DEM step shortened as by coupling.driver.guards.stiffened)")
     args = parser.parse_args(argv)
     results = []
     for name in args.cases:
@@ -134,6 +138,8 @@ def main(argv=None) -> int:
             case = load_case(ROOT / "cases" / f"{name}.toml").replace(particles={"model": model},
                                                                       run={"seed": args.seed})
             case = shortened(case, args.sim_time, args.spinup, args.grains)
+            if args.base_factor != 1.0:
+                case = stiffened(case, args.base_factor)
             results.append(run_pair(case, args.out / f"{name}-{model}", args.factor))
             print(table(results[-1:]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
