@@ -1,13 +1,16 @@
 """A two-way erodible run on the real LIGGGHTS (issue 11, "What must be shown", first two points).
 
 Case E3 (collision model, three mobile layers of 5 mm glass beads on the frozen layer,
-i_b = 0.035, h = 0.04 m) on the two-way k-epsilon flow, shortened by its domain: a
-0.05 m x 0.03 m slab (10 x 6 diameters) instead of 0.2 m x 0.06 m, 177 mobile grains.
-Everything else -- grid, drag law, coupling interval, bed -- is the case's own.
+i_b = 0.035, h = 0.04 m, its own 0.1 m x 0.05 m slab, 20 x 10 diameters, 589 mobile grains) on
+the two-way k-epsilon flow: the whole case, its 10 s measured phase after a spin-up of 8 s
+instead of its 5 s (see below). Everything else -- domain, grid, drag law, coupling interval,
+bed, seed 1 -- is the case's own.
 
 Spin-up. From the clear-water start the grains slow the flow: the depth mean falls from
-1.29 to about 0.8 m/s, with a time constant of about 0.7 s. The spin-up is 4 s and the column
-budget is averaged over the 10 s that follow: 14 s of simulated time in all.
+1.29 to about 0.8 m/s with a time constant of about 0.7 s, and the column's int alpha U dy
+then creeps up for several seconds more as the deposit's surface settles (seed 1: +3.5 %
+over 4-14 s, +1.1 % over 8-18 s). The column budget is averaged over the 10 s after an 8 s
+spin-up: 18 s of simulated time in all.
 
 Checks:
 
@@ -26,22 +29,20 @@ Checks:
   at most sqrt(2) sigma_M / T for a stationary record. The test computes sigma_M from the
   profile records of the measured phase and requires the bound to lie at least at the
   two-sided 99 % point of that error (1 % >= 2.576 x error): a steady run then fails the 1 %
-  by chance less than once in a hundred, and a run whose record wanders more than that is
-  reported as not steady enough for the closure to mean anything, rather than passed.
+  by chance less than once in a hundred. A record that wanders more than that fails the
+  test too, with both numbers: the closure cannot be shown on it.
 
-Measured (seed 1, grains with the streamwise weight sigma V g sin(theta), DESIGN 4.1): stable
-to 14 s, 177 grains, none lost; exchange max 1.7e-15, cumulative 7e-17; budget residual 6e-14
-(the no-slip wall below the deposit carries 2.2e-4 of the body force). The steady closure is
-not shown: in this 10 d x 6 d slab the record is not stationary. After its minimum at 4.5 s
-the column's int alpha U dy rises by 6 % to 10.5 s, holds to 15 s, rises again by 11 % to
-23 s and falls by 6 % to 30 s, while q_s doubles (a 30 s run of the same case and seed).
-Over 4-14 s the steady closure is 1.2 % with a sampling error of 0.70 % (the power condition
-needs <= 0.39 %); over 10-30 s, 0.74 % with 0.61 %; over 6-16 s, 1.6 % with 0.53 %. So the
-last check ends in xfail, naming both numbers, on this slab; it asserts the 1 % whenever the
-record is steady enough. (Before the grains got their full streamwise weight the same run
-closed to -0.12 % with 0.38 %.) Cost: about 16 s of wall time per simulated second on an idle
-2-core machine (1 ms coupling interval: the per-interval work, DEM and Python about half each,
-not the grain count, sets it), so about 4 minutes.
+Measured (2026-12-20, seed 1: this test, and the same run by hand through
+``coupling.driver.run.Run``): stable to 18 s,
+589 grains, none lost; steady closure +0.33 % with a sampling error of 0.16 % (power
+condition 2.576 x 0.16 = 0.42 % <= 1 %); 193 s of wall time on a 2-core machine running a
+second job. Other windows and seeds, same case: seed 1 over 4-14 s, +1.02 % with 0.36 %
+(the spin-up not yet over); seed 2 over 8-18 s, +1.6 % with 0.80 %, and over 8-28 s,
++0.89 % with 0.40 % (2.576 x 0.40 = 1.03 %: not steady enough; its int alpha U dy rose by
+6 % over those 20 s). So the closure holds where the record is steady, and seed 2 of this
+case is not steady within 28 s. On the 0.05 m x 0.03 m slab this test used before (177
+grains, 4 s + 10 s), the record wandered by 6-11 % over 10 s windows up to 30 s and the
+closure could not be shown (1.2 % with 0.70 % over 4-14 s).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ from coupling.driver.run import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SPINUP = 4.0  # [s]
+SPINUP = 8.0  # [s]
 MEASURED = 10.0  # [s]
 STEADY_BOUND = 0.01  # the issue's 1 % of the body force
 EXCHANGE_BOUND = 1e-10  # the issue's exchange invariant, relative per interval
@@ -69,10 +70,9 @@ Z_99 = 2.576  # two-sided 99 % point of the normal distribution
 
 
 def shortened_E3():
-    """Case E3 on the two-way k-epsilon flow, in a 0.05 m x 0.03 m slab, 4 s + 10 s."""
+    """Case E3 on the two-way k-epsilon flow (its default), its own slab, 8 s + 10 s."""
     case = load_case(ROOT / "cases" / "E3.toml")
     return case.replace(name="E3-two-way-short", coupling={"flow": "kepsilon", "two_way": True},
-                        domain={"length_x": 0.05, "width": 0.03},
                         supply={"min_spinup": SPINUP, "max_spinup": SPINUP}, run={"sim_time": MEASURED})
 
 
@@ -104,7 +104,7 @@ def test_two_way_erodible_run_is_stable_conservative_and_its_column_budget_close
         x, y, z = last["x"][:], last["y"][:], last["z"][:]
     # the grains stay in the domain
     assert s["grains_lost"] == 0
-    assert x.size == s["n_mobile"] == 177
+    assert x.size == s["n_mobile"] == 589
     # LIGGGHTS maps a grain that crossed a periodic face back into the box only when it rebuilds
     # its neighbour lists, which it does before any grain has moved half the skin: between two
     # rebuilds a grain lies at most skin/2 outside the slab (seed 1: z = -1.5e-8 m at 14 s)
@@ -141,15 +141,13 @@ def test_two_way_erodible_run_is_stable_conservative_and_its_column_budget_close
         (s["shields_peak_stress"], s["shields"], column)
     assert s["Phi"] > 0.0
 
-    # the steady form of the budget, last: it means something only when the measured phase is
-    # steady enough (module docstring); when it is not, the test says so (xfail) instead of
-    # passing or failing on a closure that the record's own wander explains
+    # the steady form of the budget, last. It means something only when the measured phase is
+    # steady enough (module docstring): the record must be, and then the closure within 1 %
     M = ((1.0 - C[measured]) * U[measured] * dy).sum(axis=1)  # int alpha U dy of each record [m2/s]
     sampling_error = math.sqrt(2.0) * float(M.std(ddof=1)) / (MEASURED * budget["body"])
-    if Z_99 * sampling_error > STEADY_BOUND:
-        pytest.xfail(f"the measured phase is not steady enough for the 1 % closure to mean anything: "
-                     f"sampling error {sampling_error:.4f} of the closure, steady residual "
-                     f"{budget['steady_residual']:.4f}")
+    assert Z_99 * sampling_error <= STEADY_BOUND, \
+        (f"the measured phase is not steady enough for the 1 % closure to mean anything: sampling error "
+         f"{sampling_error:.4f} of the closure, steady residual {budget['steady_residual']:.4f}")
     assert abs(budget["steady_residual"]) <= STEADY_BOUND, (budget, sampling_error)
 
 
