@@ -34,10 +34,10 @@ ALONG_EXACT = (8 * D, 8 * 0.5 * math.sqrt(3.0) * D)
 ACROSS_EXACT = (8 * 0.5 * math.sqrt(3.0) * D, 8 * D)
 
 
-def build(lmp, layout, length_x, width, seed=1, **particle_kw):
+def build(lmp, layout, length_x, width, seed=1, dem=None, **particle_kw):
     bed = GranularBed(lmp, ParticleConfig(**particle_kw), BedConfig(layout=layout),
                       DomainConfig(length_x=length_x, width=width),
-                      DemConfig(), FluidFacts(slope=0.03, depth=0.0385), seed=seed)
+                      dem or DemConfig(), FluidFacts(slope=0.03, depth=0.0385), seed=seed)
     bed.build()
     return bed
 
@@ -194,8 +194,10 @@ def test_settled_bed_is_unchanged(lmp):
     (coverage 0.8115781021773633), crest 0.001626049103028512 m, 1 hole filled. Bit for bit:
     the count and the hole count exactly, the crest to 1e-15 m. The poured grains settle with
     the contact settings of the case, so the bed is built with those of fc5d706 (e = 0.8,
-    mu = 0.4; the immersed defaults of issue 12 point 2 settle it to 48 grains)."""
-    bed = build(lmp, "settled", 0.05, 0.03, seed=1, restitution=0.8, friction=0.4)
+    mu = 0.4, E = 5 MPa with a DEM step of 2e-5 s; the immersed defaults of issue 12 point 2
+    settle it to 48 grains)."""
+    bed = build(lmp, "settled", 0.05, 0.03, seed=1, dem=DemConfig(timestep=2.0e-5), restitution=0.8,
+                friction=0.4, youngs_modulus=5.0e6)
     assert bed.facts.n_bed == 62 and bed.holes_filled == 1
     assert bed.facts.coverage == pytest.approx(0.8115781021773633, rel=1e-14)
     assert abs(bed.facts.crest_level - 0.001626049103028512) <= 1e-15

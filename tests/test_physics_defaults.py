@@ -137,8 +137,8 @@ def test_reference_preset_runs_bit_for_bit_as_its_settings_written_out(tmp_path)
     base = load_case(ROOT / "cases" / "S1.toml")
     with_preset = base.replace(physics={"preset": "reference"}, **short)
     written_out = base.replace(particles={"drag_law": "reference", "streamwise_gravity": False, "shear_lift": False,
-                                          "restitution": 0.8, "friction": 0.4},
-                               bed={"layout": "settled", "sheltering": False}, **short)
+                                          "restitution": 0.8, "friction": 0.4, "youngs_modulus": 5.0e6},
+                               bed={"layout": "settled", "sheltering": False}, dem={"timestep": 2.0e-5}, **short)
     assert written_out.physics.preset == "default"
     summaries, positions = [], []
     for label, case in (("preset", with_preset), ("explicit", written_out)):

@@ -5,34 +5,33 @@ H_mean by an equivalence test with bound +-3 % (``scripts/stiffness_check.py``, 
 run). Shortened, it cannot resolve 3 % in CI's minute: S1 saltation, 0.5 s spin-up without
 control, 135 grains, 2 s measured (``scripts/stiffness_check.py --cases S1 --models
 saltation --sim-time 2 --spinup 0.5 --grains 135``, 7 minutes of wall time on a shared
-machine) gave, as (10E - E)/E and its 90 % interval, q_s -0.73 % [-2.06, +0.59] %, U_mean
+machine, at the 5 MPa of earlier versions) gave, as (10E - E)/E and its 90 % interval, q_s -0.73 %
+[-2.06, +0.59] %, U_mean
 -0.37 % [-2.46, +1.72] % (both equivalent) and H_mean -0.98 % [-4.29, +2.34] % (unresolved:
 the batch-means standard error of H_mean is 1.4 % per run).
 
 What CI checks instead is the mechanism by which E enters those numbers: the rebound of a
 grain from the frozen bed (the default random dense layer). The same bed (built once, restored
 from a restart file) is hit at 200 points by a grain arriving at the S1 impact velocity (u, v) =
-(0.5, -0.21) m/s, v = 2 u*, with E = 5 MPa (dt = 2e-5 s) and with 10 E (dt = 1e-3/126 s,
-``coupling.driver.guards.stiffened``). The velocity 12 ms after release (after the first
-impact and its rebound) is compared impact by impact: the mean rebound velocity's relative
-difference and its 90 % interval from the paired differences (Student's t, 199 degrees of
-freedom) must lie inside +-3 %. Real LIGGGHTS, no fluid (still water, reduced gravity).
+(0.5, -0.21) m/s, v = 2 u*, with the default E = 50 MPa (dt = 1e-3/128 s) and with 10 E (dt =
+1e-3/322 s, ``coupling.driver.guards.stiffened``). The velocity 12 ms after release (after the
+first impact and its rebound) is compared impact by impact: the mean rebound velocity's
+relative difference and its 90 % interval from the paired differences (Student's t, 199
+degrees of freedom) must lie inside +-3 %. Real LIGGGHTS, no fluid (still water, reduced
+gravity).
 
-It does not, and the test is marked as an expected failure (strict: it fails the suite the
-day it passes, so that the marker goes). Measured on the random dense bed (2026-12-15, this
-test's own print, `pytest -rxs -s tests/test_stiffness.py`): rebound u 0.3019 m/s at E and 0.2939 m/s at
-10 E, (10E - E)/E = -2.64 % [-3.84, -1.45] %; v +0.58 % [-1.33, +2.49] %. With 40 impacts, as
-this test had before, the interval was +-3.3 % wide and could never lie inside the bound (u
--1.4 %); at 100 E (40 impacts) u was -2.3 % from E, so the rebound converges towards a value
-about 2-3 % below the default's. On the settled bed of earlier versions the difference was
--11.0 % [-13.2, -8.8] % (u 0.1885 -> 0.1678 m/s), as much with mu = 0 (the normal contact,
-not the friction) and not from the time step (E with the short step of 10 E: 0.1890 m/s).
-The likeliest mechanism, not yet shown: during the 1.1 ms Hertz contact at E the grain
-travels u t_c = 0.11 d along the flow, so the contact normal turns as it rides up the bed
-grain, and the impulse's direction depends on t_c (0.044 d at 10 E); the Hertz model with
-damping from e is otherwise scale-invariant in E up to gravity during the contact. The
-coupled S1 run above shows no resolvable effect on q_s and U_mean; the full form of the
-script decides it for the headline numbers.
+Measured (2026-12-20, this test's own print, `pytest -s tests/test_stiffness.py`): rebound u
+0.2939 m/s at 50 MPa and 0.2910 m/s at 500 MPa, (10E - E)/E = -0.99 % [-1.63, -0.35] %; v
+-0.30 % [-1.56, +0.96] %. At the 5 MPa of earlier versions it failed: u 0.3019 m/s at 5 MPa
+and 0.2939 at 50 MPa, -2.64 % [-3.84, -1.45] % (2026-12-15; with 40 impacts, -2.3 % at
+100 x 5 MPa); on the settled bed of earlier versions, -11.0 % [-13.2, -8.8] % (u 0.1885 ->
+0.1678 m/s), as much with mu = 0 (the normal contact, not the friction) and not from the time
+step. The likeliest mechanism, not shown: during the Hertz contact (1.1 ms at 5 MPa, 0.44 ms
+at 50 MPa) the grain travels u t_c = 0.11 d (0.044 d) along the flow, so the contact normal
+turns as it rides up the bed grain, and the impulse's direction depends on t_c; the Hertz
+model with damping from e is otherwise scale-invariant in E up to gravity during the
+contact. The long runs of the script decide it for the headline numbers (README "Contact
+stiffness").
 """
 
 from __future__ import annotations
@@ -52,9 +51,14 @@ FRICTION = 0.10  # the default immersed friction
 DOMAIN = DomainConfig(length_x=0.05, width=0.03)
 FLUID = FluidFacts(slope=0.03, depth=0.0385)
 IMPACT_VELOCITY = (0.5, -2.0 * math.sqrt(9.81 * 0.0385 * 0.03), 0.0)  # S1: 2 u* towards the bed
-CHUNK = 0.5e-3  # [s] between velocity reads
+CHUNK = 1.0e-3  # [s] between velocity reads (a coupling interval: whole steps at E and 10 E)
 FLIGHT = 12.0e-3  # [s] from release to the read that is compared
 IMPACTS = 200  # impacts per stiffness: the 90 % interval +-1.2 % of u, against the 3 % bound
+E_DEFAULT = ParticleConfig().youngs_modulus  # [Pa]
+DT_DEFAULT = DemConfig().timestep  # [s]
+#: the step of 10 E, as coupling.driver.guards.stiffened gives it: the steps per 1 ms interval
+#: times 10^(2/5), rounded up
+DT_STIFF = 1.0e-3 / math.ceil(round(1.0e-3 / DT_DEFAULT) * 10.0 ** 0.4 - 1e-9)
 
 
 def _particles(youngs_modulus: float) -> ParticleConfig:
@@ -62,9 +66,9 @@ def _particles(youngs_modulus: float) -> ParticleConfig:
 
 
 def _build(tmp_path):
-    """The bed at E = 5 MPa, written to a restart file; its facts and last forces."""
+    """The bed at the default E, written to a restart file; its facts and last forces."""
     with Liggghts(tmp_path / "build.log") as lmp:
-        bed = GranularBed(lmp, _particles(5.0e6), BedConfig(), DOMAIN, DemConfig(), FLUID, seed=7)
+        bed = GranularBed(lmp, _particles(E_DEFAULT), BedConfig(), DOMAIN, DemConfig(), FLUID, seed=7)
         facts = bed.build()
         bed.add_grains(1)  # the impacting grain, parked high above the bed
         bed.run(1, setup=True)
@@ -98,16 +102,14 @@ def _rebounds(tmp_path, label, restart, facts, forces, youngs_modulus, timestep,
         return np.array(out)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the rebound's streamwise velocity is 2.6 % lower at 10 E, "
-                   "90 % interval [-3.84, -1.45] % (module docstring); issue 12 point 6")
 def test_rebound_from_the_bed_is_insensitive_to_ten_times_the_stiffness(tmp_path):
     """Mean rebound velocity (u and v, 200 impacts) at 10 E within +-3 % of that at E, the
     whole 90 % interval of the paired difference (about 15 s alone)."""
     restart, facts, forces = _build(tmp_path)
     rng = np.random.default_rng(11)
     points = np.column_stack([rng.uniform(0.0, DOMAIN.length_x, IMPACTS), rng.uniform(0.0, DOMAIN.width, IMPACTS)])
-    soft = _rebounds(tmp_path, "E", restart, facts, forces, 5.0e6, 2.0e-5, points)
-    stiff = _rebounds(tmp_path, "10E", restart, facts, forces, 5.0e7, 1.0e-3 / 126, points)
+    soft = _rebounds(tmp_path, "E", restart, facts, forces, E_DEFAULT, DT_DEFAULT, points)
+    stiff = _rebounds(tmp_path, "10E", restart, facts, forces, 10.0 * E_DEFAULT, DT_STIFF, points)
     t90 = student_t.ppf(0.95, len(points) - 1)
     for k, name in ((0, "u"), (1, "v")):
         base = soft[:, k].mean()
@@ -119,17 +121,19 @@ def test_rebound_from_the_bed_is_insensitive_to_ten_times_the_stiffness(tmp_path
         assert -BOUND < mean - half and mean + half < BOUND, (name, mean, half)
 
 
-@pytest.mark.parametrize("factor, steps", [(10.0, 126), (1.0, 50), (2.0, 66)])
+@pytest.mark.parametrize("factor, steps", [(10.0, 322), (1.0, 128), (2.0, 169)])
 def test_stiffened_case_keeps_the_steps_per_contact(factor, steps):
-    """``stiffened``: E x factor, dt = interval / ceil(50 factor^(2/5)); the Hertz contact
-    time t_c ~ E^(-2/5) (guards) then spans at least as many steps as before."""
+    """``stiffened``: E x factor, dt = interval / ceil(128 factor^(2/5)) (128 steps of
+    7.8125e-6 s in the default 1 ms interval); the Hertz contact time t_c ~ E^(-2/5) (guards)
+    then spans at least as many steps as before."""
     from coupling.config.case import Case
     from coupling.driver.guards import hertz_contact_time, stiffened
 
     case = Case()
+    assert case.steps_per_interval == 128
     stiff = stiffened(case, factor)
     assert stiff.particles.youngs_modulus == pytest.approx(case.particles.youngs_modulus * factor, rel=1e-12)
-    assert stiff.steps_per_interval == steps == math.ceil(50 * factor ** 0.4 - 1e-9)
+    assert stiff.steps_per_interval == steps == math.ceil(128 * factor ** 0.4 - 1e-9)
     assert hertz_contact_time(stiff) == pytest.approx(hertz_contact_time(case) * factor ** -0.4, rel=1e-12)
     assert hertz_contact_time(stiff) / stiff.dem.timestep >= hertz_contact_time(case) / case.dem.timestep - 1e-9
 

@@ -269,7 +269,9 @@ def test_guards_do_not_fire_on_the_builtin_cases():
 
 
 def test_dem_step_guard_against_the_hertz_contact_time():
-    case = Case().replace(particles={"youngs_modulus": 5e8})  # 100 x stiffer: t_c / 2.5
+    # 5 MPa with the 2e-5 s step of earlier versions resolves a contact at 10 u* with 36 steps;
+    # 100 x stiffer, t_c / 6.3: 6 steps
+    case = Case().replace(particles={"youngs_modulus": 5e8}, dem={"timestep": 2e-5})
     t_c = hertz_contact_time(case)
     assert t_c / case.dem.timestep < 20
     with pytest.raises(ConfigError, match=r"dem.timestep = 2e-05 s resolves a Hertz contact .* use dem.timestep <="):
@@ -296,7 +298,7 @@ def test_coupling_interval_guard_against_the_grain_response_time():
 
 
 def test_fluid_cfl_guard():
-    case = Case().replace(grid={"nx": 200}, coupling={"interval": 4e-3}, dem={"timestep": 2e-5})
+    case = Case().replace(grid={"nx": 200}, coupling={"interval": 4e-3}, dem={"timestep": 8e-6})
     with pytest.raises(ConfigError, match="CFL"):
         preflight(case)
 

@@ -387,7 +387,7 @@ class Case:
     def replace(self, **sections: dict[str, Any]) -> "Case":
         """A variant: ``case.replace(particles={"model": "collision"})``.
 
-        ``case.replace(physics={"preset": "reference"})`` sets the preset's particle and bed
+        ``case.replace(physics={"preset": "reference"})`` sets the preset's particle, bed and DEM
         settings (``REFERENCE_SETTINGS``) over this case's; settings given in the same call
         are checked against them as a case file's are.
         """
@@ -422,9 +422,9 @@ def _build_section(name: str, cls: type, values: Any) -> Any:
 
 
 def apply_preset(data: dict[str, Any]) -> dict[str, Any]:
-    """The case data with the particle and bed settings of its ``[physics] preset`` filled in.
+    """The case data with the particle, bed and DEM settings of its ``[physics] preset`` filled in.
 
-    ``reference`` fills in ``REFERENCE_SETTINGS`` where ``[particles]`` and ``[bed]`` leave them
+    ``reference`` fills in ``REFERENCE_SETTINGS`` where ``[particles]``, ``[bed]`` and ``[dem]`` leave them
     out; a setting given with another value is refused, naming it (``Case`` checks it).
     ``default`` changes nothing: the defaults of ``ParticleConfig`` are the default physics.
     """

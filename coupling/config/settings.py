@@ -113,7 +113,12 @@ class ParticleConfig:
         (Joseph & Hunt 2004, J. Fluid Mech. 510: immersed friction far below the dry value
         of about 0.4).
     youngs_modulus : float
-        Young's modulus E of the (softened) grains [Pa].
+        Young's modulus E of the (softened) grains [Pa]; default 50 MPa, a numerical value,
+        not glass's (tens of GPa): DESIGN 4.3 allows a softer one for a longer DEM step as
+        long as the results do not depend on it. 50 MPa is the softest
+        decade at which S1 and H3 keep q_s and U_mean within 3 % of 10 E's (equivalence
+        test, ``scripts/stiffness_check.py``; README "Contact stiffness"); at the 5 MPa of
+        earlier versions H3's U_mean moved by -3.6 % and the hop heights by 12-20 %.
     poisson_ratio : float
         Poisson ratio [-].
     model : str
@@ -151,7 +156,7 @@ class ParticleConfig:
     restitution: float = 0.0
     dry_restitution: float = GLASS_DRY_RESTITUTION
     friction: float = IMMERSED_GLASS_FRICTION
-    youngs_modulus: float = 5.0e6
+    youngs_modulus: float = 5.0e7
     poisson_ratio: float = 0.25
     model: str = "saltation"
     drag_law: str = "standard"
@@ -224,15 +229,17 @@ class ParticleConfig:
 PRESETS = ("default", "reference")
 #: the particle settings the ``reference`` preset fixes: the equations of Yeganeh-Bakhtiary,
 #: Gotoh & Sakai (2000) -- their drag law, no streamwise weight, no lift -- with the contact
-#: values this code used before the immersed contacts (e = 0.8, mu = 0.4)
+#: values this code used before the immersed contacts (e = 0.8, mu = 0.4, E = 5 MPa)
 REFERENCE_PARTICLES = {"drag_law": "reference", "streamwise_gravity": False, "shear_lift": False,
-                       "restitution": 0.8, "friction": 0.4}
+                       "restitution": 0.8, "friction": 0.4, "youngs_modulus": 5.0e6}
 #: the bed of the reference model: the random layer settled under gravity (DESIGN 4.3, the bed of
 #: this code before bed.layout), grains below the crest seeing the fluid model's log law
 #: (no sheltering)
 REFERENCE_BED = {"layout": "settled", "sheltering": False}
+#: the DEM step this code used with E = 5 MPa before (36 steps per contact at 10 u*)
+REFERENCE_DEM = {"timestep": 2.0e-5}
 #: every setting of ``preset = "reference"``, by case section
-REFERENCE_SETTINGS = {"particles": REFERENCE_PARTICLES, "bed": REFERENCE_BED}
+REFERENCE_SETTINGS = {"particles": REFERENCE_PARTICLES, "bed": REFERENCE_BED, "dem": REFERENCE_DEM}
 
 
 @dataclass(frozen=True)
@@ -369,7 +376,11 @@ class DemConfig:
     Parameters
     ----------
     timestep : float
-        DEM time step [s].
+        DEM time step [s]; default 1e-3/128 s = 7.8125e-6 s, 128 steps per 1 ms coupling
+        interval (a power of two, so that halved and doubled intervals stay whole multiples):
+        a Hertz contact of the default grains at 10 u* lasts 0.29 ms in S1, 37 steps, as
+        5 MPa had with the 2e-5 s of earlier versions (the guard asks for at least 20,
+        ``coupling.driver.guards``).
     skin : float
         Neighbour-list skin, in diameters.
     thermo_every : int
@@ -383,7 +394,7 @@ class DemConfig:
         run with the ERROR line and the command named.
     """
 
-    timestep: float = 2.0e-5
+    timestep: float = 7.8125e-6
     skin: float = 0.2
     thermo_every: int = 10000
     extra_commands: tuple = ()
