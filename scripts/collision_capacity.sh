@@ -2,9 +2,12 @@
 # Transport capacity of the collision model at flume condition S1, and its sensitivity to
 # the contact parameters (README, "Sediment supply"). Usage: scripts/collision_capacity.sh OUT
 # Runs three variants one after the other (spin-up to the controller's verdict, 3 s measured):
-#   base  - defaults (e = 0.8, mu = 0.4, E = 5 MPa)
+#   base  - the defaults
 #   slick - e = 0.95, mu = 0.2
 #   stiff - E = 50 MPa, dem.timestep = 1e-5 s
+# The README's table was made with the defaults of the code before issue 12 (e = 0.8, mu = 0.4,
+# E = 5 MPa, the settled bed, the reference drag law); base now runs today's defaults (immersed
+# contacts, the random dense bed, E = 50 MPa), so it no longer reproduces that row.
 set -euo pipefail
 out=${1:?usage: $0 OUT}
 here=$(cd "$(dirname "$0")/.." && pwd)
