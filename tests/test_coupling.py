@@ -231,10 +231,11 @@ def test_dense_erodible_two_way_run_exchanges_momentum_exactly_and_stays_stable(
     # the settled frozen layer: its grains' tops stand unevenly above the fluid bottom (the mean
     # crest), so the projection of the frozen volume into C is exercised; on the random dense
     # layer every top is at the crest and no frozen volume lies inside the fluid domain
-    case = small_case(particles={"model": "collision", "drag_law": "di_felice"},
+    # the contacts of the built-in erodible cases (E1-E6: E = 5 MPa, DEM step 2e-5 s)
+    case = small_case(particles={"model": "collision", "drag_law": "di_felice", "youngs_modulus": 5.0e6},
                       bed={"kind": "erodible", "erodible_layers": 2, "layout": "settled"},
                       domain={"length_x": 0.05, "width": 0.03},
-                      flow={"slope": 0.035, "depth": 0.04}, supply={"q_s": 0.0})
+                      flow={"slope": 0.035, "depth": 0.04}, supply={"q_s": 0.0}, dem={"timestep": 2.0e-5})
     assert case.coupling.flow == "kepsilon" and case.coupling.two_way
     rho = case.flow.density
     worst, stiffness = 0.0, 0.0
