@@ -10,8 +10,9 @@ standard errors of both (``<key>_stderr`` of the summary), as if they were indep
 (conservative when they are correlated): the relative difference (10 E - E)/E and its
 90 % interval (two one-sided tests at 5 %, Student's t with the batches of the shorter
 series minus one degrees of freedom; ``coupling.driver.uncertainty.relative_difference_interval``).
-A quantity is equivalent when the whole interval lies inside +-3 %; ``unresolved`` when
-the interval is wider than the bound allows (run longer).
+A quantity is equivalent when the whole interval lies inside +-3 %, not equivalent when the
+whole interval lies beyond +3 % or -3 %, and ``unresolved`` when the interval crosses the
+bound (run longer).
 
 Usage (the full form, for a long run; about 2 x 4 x (spin-up + 20 s) of simulated time)::
 
@@ -63,8 +64,9 @@ def shortened(case: Case, sim_time: float | None, spinup: float | None, grains: 
 
 def compare(base: dict, stiff: dict, bound: float = BOUND) -> list[dict]:
     """One row per quantity of ``QUANTITIES``: both values, the relative difference and its
-    interval, and the verdict (``equivalent``, ``not equivalent`` or ``unresolved``: the
-    interval alone is wider than 2 bound, or a standard error is missing)."""
+    interval, and the verdict (``equivalent``: inside +-bound; ``not equivalent``: wholly
+    beyond it; ``unresolved``: the interval crosses the bound, or a standard error is
+    missing)."""
     rows = []
     for key in QUANTITIES:
         a, b = base.get(key), stiff.get(key)
@@ -76,7 +78,7 @@ def compare(base: dict, stiff: dict, bound: float = BOUND) -> list[dict]:
         else:
             diff, low, high = relative_difference_interval(a, se_a, b, se_b, min(batches) - 1, CONFIDENCE)
             verdict = ("equivalent" if -bound < low and high < bound
-                       else "unresolved" if high - low >= 2 * bound else "not equivalent")
+                       else "not equivalent" if low >= bound or high <= -bound else "unresolved")
             row.update(difference=diff, low=low, high=high, verdict=verdict)
         rows.append(row)
     return rows

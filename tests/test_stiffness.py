@@ -152,7 +152,9 @@ def _script():
 def test_stiffness_verdict_from_the_interval_by_hand():
     """The script's equivalence rule on made-up summaries: (b - a)/a -/+ t(0.95, 9) sqrt(se_a^2
     + se_b^2)/a with t(0.95, 9) = 1.8331 (tables), 10 batches each. A 1 % difference with 0.5 %
-    errors is equivalent, a 5 % difference is not, 3 % errors cannot tell (unresolved)."""
+    errors is equivalent, a 5 % difference is not (its interval [3.7, 6.3] % wholly beyond 3 %),
+    a 2 % difference with the same errors cannot tell ([0.7, 3.3] % crosses the bound), nor can
+    3 % errors (unresolved)."""
     compare = _script().compare
 
     def summary(value, stderr):
@@ -170,3 +172,4 @@ def test_stiffness_verdict_from_the_interval_by_hand():
     assert {r["verdict"] for r in rows} == {"equivalent"}
     assert {r["verdict"] for r in compare(summary(1.0, 0.005), summary(1.05, 0.005))} == {"not equivalent"}
     assert {r["verdict"] for r in compare(summary(1.0, 0.03), summary(1.0, 0.03))} == {"unresolved"}
+    assert {r["verdict"] for r in compare(summary(1.0, 0.005), summary(1.02, 0.005))} == {"unresolved"}
