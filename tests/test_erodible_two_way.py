@@ -69,16 +69,16 @@ ROUND_OFF = 1e-9  # residual with the tendency: sums of 10 000 fluid steps
 Z_99 = 2.576  # two-sided 99 % point of the normal distribution
 
 
-def shortened_E3():
+def e3_two_way():
     """Case E3 on the two-way k-epsilon flow (its default), its own slab, 8 s + 10 s."""
     case = load_case(ROOT / "cases" / "E3.toml")
-    return case.replace(name="E3-two-way-short", coupling={"flow": "kepsilon", "two_way": True},
+    return case.replace(name="E3-two-way", coupling={"flow": "kepsilon", "two_way": True},
                         supply={"min_spinup": SPINUP, "max_spinup": SPINUP}, run={"sim_time": MEASURED})
 
 
 @pytest.mark.slow
 def test_two_way_erodible_run_is_stable_conservative_and_its_column_budget_closes(tmp_path):
-    case = shortened_E3()
+    case = e3_two_way()
     assert case.bed.kind == "erodible" and case.particles.model == "collision"
     assert preflight(case) == []  # no guard warns, none refuses (ConfigError)
     out = tmp_path / "run"

@@ -5,10 +5,10 @@ H_mean by an equivalence test with bound +-3 % (``scripts/stiffness_check.py``, 
 run). Shortened, it cannot resolve 3 % in CI's minute: S1 saltation, 0.5 s spin-up without
 control, 135 grains, 2 s measured (``scripts/stiffness_check.py --cases S1 --models
 saltation --sim-time 2 --spinup 0.5 --grains 135``, 7 minutes of wall time on a shared
-machine, at the 5 MPa of earlier versions) gave, as (10E - E)/E and its 90 % interval, q_s -0.73 %
-[-2.06, +0.59] %, U_mean
--0.37 % [-2.46, +1.72] % (both equivalent) and H_mean -0.98 % [-4.29, +2.34] % (unresolved:
-the batch-means standard error of H_mean is 1.4 % per run).
+machine, at the 5 MPa of earlier versions) gave, as (10E - E)/E and its 90 % interval,
+q_s -0.73 % [-2.06, +0.59] %, U_mean -0.37 % [-2.46, +1.72] % (both equivalent) and H_mean
+-0.98 % [-4.29, +2.34] % (unresolved: the batch-means standard error of H_mean is 1.4 % per
+run).
 
 What CI checks instead is the mechanism by which E enters those numbers: the rebound of a
 grain from the frozen bed (the default random dense layer). The same bed (built once, restored
