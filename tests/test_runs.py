@@ -191,8 +191,9 @@ def test_halving_the_coupling_interval_is_equivalent_within_stated_bounds(tmp_pa
       the transport is set;
     - U_mean: 10 % of the grains' effect on the depth-mean velocity, U_clear - U_mean.
 
-    Measured (seed 11): q_s +2.0 % (SE 0.39 %), U_mean -0.26 % (SE 0.10 %, 1.1 % of the grains'
-    effect): both equivalent; the SE are well below the bounds, so the test has the power to
+    Measured (seed 11, 2026-12-20, at the default E = 50 MPa): q_s +1.5 % (SE 0.46 %), U_mean
+    +0.72 % (SE 0.17 %, 4.8 % of the grains' effect): both equivalent (at 5 MPa: q_s +2.0 %,
+    SE 0.39 %; U_mean -0.26 %, SE 0.10 %); the SE are well below the bounds, so the test has the power to
     fail (a 6 % change of q_s fails it)."""
     s1, q1, U1 = _fixed_count_run(tmp_path, 1.0e-3)
     s2, q2, U2 = _fixed_count_run(tmp_path, 0.5e-3)
