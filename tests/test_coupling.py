@@ -20,6 +20,7 @@ from coupling.coupler.overlap import GIL_SWITCH_INTERVAL
 from coupling.engine.bed import BED_TYPE, MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools import verify
+from coupling.tools.common import resolve_case
 
 SMALL = {"domain": {"length_x": 0.1, "width": 0.03}}
 
@@ -232,10 +233,13 @@ def test_dense_erodible_two_way_run_exchanges_momentum_exactly_and_stays_stable(
     # crest), so the projection of the frozen volume into C is exercised; on the random dense
     # layer every top is at the crest and no frozen volume lies inside the fluid domain
     # the contacts of the built-in erodible cases (E1-E6: E = 5 MPa, DEM step 2e-5 s)
-    case = small_case(particles={"model": "collision", "drag_law": "di_felice", "youngs_modulus": 5.0e6},
+    erodible = resolve_case("E1")
+    case = small_case(particles={"model": "collision", "drag_law": "di_felice",
+                                 "youngs_modulus": erodible.particles.youngs_modulus},
                       bed={"kind": "erodible", "erodible_layers": 2, "layout": "settled"},
                       domain={"length_x": 0.05, "width": 0.03},
-                      flow={"slope": 0.035, "depth": 0.04}, supply={"q_s": 0.0}, dem={"timestep": 2.0e-5})
+                      flow={"slope": 0.035, "depth": 0.04}, supply={"q_s": 0.0},
+                      dem={"timestep": erodible.dem.timestep})
     assert case.coupling.flow == "kepsilon" and case.coupling.two_way
     rho = case.flow.density
     worst, stiffness = 0.0, 0.0

@@ -96,10 +96,13 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
 
     E1's flow (i_b = 0.01, h = 0.04 m) over three deposited layers of 5 mm grains on the
     frozen layer; the bed area is chosen for the grain count (about 3.4 grains per d^2). The
-    contacts are those of the built-in erodible cases (E = 5 MPa, DEM step 2e-5 s), not the
-    default 50 MPa of the fixed-bed cases.
+    contacts are those of the built-in erodible cases (read from E1: E = 5 MPa, DEM step
+    2e-5 s), not the default 50 MPa of the fixed-bed cases.
     """
     from coupling.config.case import Case
+    from coupling.tools.common import resolve_case
+
+    erodible = resolve_case("E1")
 
     d = 0.005
     per_area = BUILD_YIELD * (FROZEN_PER_AREA + DEPOSIT_LAYERS * DEPOSIT_LAYER_FILL * HEX_MONOLAYER) / d ** 2
@@ -110,8 +113,9 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
         name=f"erodible-{grains}",
         flow={"slope": 0.01, "depth": 0.04},
         domain={"length_x": round(length, 6), "width": round(width, 6)},
-        particles={"diameter": d, "model": "collision", "drag_law": "reference", "youngs_modulus": 5.0e6},
-        dem={"timestep": 2.0e-5},
+        particles={"diameter": d, "model": "collision", "drag_law": "reference",
+                   "youngs_modulus": erodible.particles.youngs_modulus},
+        dem={"timestep": erodible.dem.timestep},
         # the settled frozen layer: the random dense one is refused beyond 1 500 grains
         # (coupling.config.monolayer.MAX_RANDOM_DENSE_GRAINS), which the 1e4- and 5e4-grain
         # points exceed, and FROZEN_PER_AREA was measured on it
