@@ -169,6 +169,40 @@ def test_non_drag_force_is_the_momentum_balance_and_new_grains_get_their_weight(
     np.testing.assert_allclose(again, mass[:1, None] * weight_per_mass[None, :], rtol=ROUND_OFF, atol=0.0)
 
 
+def test_a_grain_no_contact_acts_on_expects_its_weight_not_the_last_intervals_collision():
+    """With the engine's force of the interval's last step given, a grain on which that force
+    is its drag plus its weight (to round-off) expects its weight over the next interval, even
+    when its momentum balance over the last one says a collision acted (the rebound is over);
+    a grain with a contact force on it keeps the momentum balance; without the force, as
+    before. Weights written out here (``_dem_gravity``); mass and velocities made up."""
+    particles = ParticleConfig()
+    facts = FluidFacts(slope=0.03, depth=0.04)
+    estimate = NonDragForces.in_dem(particles, facts)
+    g = _dem_gravity(9.81, particles.density, 1000.0, particles.added_mass, 0.03, True)
+    dt = 1.0e-3
+    ids = np.array([4, 9, 12])
+    mass = np.array([2.0e-4, 2.1e-4, 1.9e-4])
+    estimate.estimate(ids, np.array([[0.5, -0.2, 0.0]] * 3), mass, np.zeros((3, 3)), interval_index=1, interval=dt)
+    # interval 1 -> 2: each grain rebounded (v -0.2 -> +0.2); 4 and 12 are free of contacts
+    # at its end, 9 still touches the bed with a contact force of 3e-4 N along y
+    v2 = np.array([[0.4, 0.2, 0.0]] * 3)
+    drag = np.array([[1e-4, -2e-5, 0.0], [2e-4, 1e-5, 3e-6], [-1e-4, 0.0, 0.0]])
+    weight = mass[:, None] * g[None, :]
+    force = drag + weight
+    force[1, 1] += 3.0e-4
+    got = estimate.estimate(ids, v2, mass, drag, interval_index=2, interval=dt, force=force)
+    balance = (v2 - np.array([0.5, -0.2, 0.0])) * (mass / dt)[:, None] - drag
+    np.testing.assert_allclose(got[[0, 2]], weight[[0, 2]], rtol=ROUND_OFF, atol=0.0)
+    np.testing.assert_allclose(got[1], balance[1], rtol=1e-12)
+    assert got[0, 1] < 0.0 < balance[0, 1]  # the collision's upward impulse left out
+    # a contact as small as 1e-6 of the weight still counts as one (round-off is 1e-16)
+    again = NonDragForces.in_dem(particles, facts)
+    again.estimate(ids[:1], np.array([[0.5, -0.2, 0.0]]), mass[:1], np.zeros((1, 3)), interval_index=1, interval=dt)
+    touching = weight[:1] + drag[:1] + np.array([[0.0, 1e-6 * abs(weight[0, 1]), 0.0]])
+    kept = again.estimate(ids[:1], v2[:1], mass[:1], drag[:1], interval_index=2, interval=dt, force=touching)
+    np.testing.assert_allclose(kept, balance[:1], rtol=1e-12)
+
+
 @pytest.mark.xfail(strict=True, reason="known defect kept for bit-identical results (issue 13 report): "
                    "the tables start at seen = -1, which is what 'seen in interval -1' means, so in the "
                    "run's very first interval (index 0) every grain counts as seen, with velocity 0 before")

@@ -242,7 +242,7 @@ def test_dense_erodible_two_way_run_exchanges_momentum_exactly_and_stays_stable(
                       dem={"timestep": erodible.dem.timestep})
     assert case.coupling.flow == "kepsilon" and case.coupling.two_way
     rho = case.flow.density
-    worst, stiffness = 0.0, 0.0
+    worst, stiffness, counts = 0.0, 0.0, []
     with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         assert c.fluid_first and c.grid.y_bottom < 0.0
         assert c.frozen_volume.sum() > 0.0  # the frozen grains' tops are counted in C
@@ -257,9 +257,13 @@ def test_dense_erodible_two_way_run_exchanges_momentum_exactly_and_stays_stable(
             s = c.flow.state
             assert np.all(np.isfinite(s.U)) and np.all(np.isfinite(s.k)) and np.all(np.isfinite(s.eps))
             assert float(np.max(np.abs(s.U))) <= U_bound, (c.time, float(np.max(np.abs(s.U))))
+            if c.intervals % 100 == 0:
+                counts.append(c.dem.grain_contacts())
         assert c.grains_lost == 0
-        contacts = c.dem.grain_contacts()
-        assert contacts > 20  # colliding (the saltation model has none; about 80 here)
+        # colliding throughout (the saltation model has none): measured 103-105 contacts at
+        # 0.1 s, then 10-27 as the flow works the two layers loose (2026-12-20, two versions)
+        assert min(counts) > 0 and max(counts) > 50, counts
+        contacts = counts[-1]
         assert c.exchange_record.max == worst and c.exchange_record.cumulative <= 1e-10
         logging.getLogger(__name__).info(
             "dense erodible run: max exchange error %.3g, cumulative %.3g, max K/(rho alpha) %.3g 1/s, "
@@ -356,3 +360,46 @@ def test_terminal_settling_under_the_standard_drag_law(tmp_path):
     measured = float(np.mean(speeds))
     print(f"settling speed {measured:.5f} m/s, standard law {expected:.5f} m/s")
     assert measured == pytest.approx(expected, rel=0.01)
+
+
+def test_the_drag_after_a_rebound_does_not_take_the_collision_back(tmp_path):
+    """A grain dropped onto the bed in still water (no fluctuations), real LIGGGHTS: in the
+    interval after its rebound (the grain free of contacts again) the implicit drag is
+    -beta' (u_p + dt g_DEM), the target shifted by its weight alone, so its direction is
+    that of u_p + dt g_DEM (g_DEM written out as in ``test_coupler_parts._dem_gravity``).
+    Were the last interval's mean non-drag force used, with the rebound's impulse J in it, the
+    target would be u_p + dt g_DEM + J/m, J/m about the velocity change of the rebound: a
+    direction 27 degrees off (cosine 0.89, measured with that estimate). The direction (no
+    drag law needed: the fluid is at rest, F = -beta' target) is compared to 1e-9, round-off
+    of a few operations."""
+    case = small_case(coupling={"flow": "still", "two_way": False}, dispersion={"enabled": False})
+    p, f = case.particles, case.flow
+    inertial = p.density + p.added_mass * f.density
+    cos_theta = math.sqrt(1.0 - f.slope ** 2)
+    g_dem = np.array([f.gravity * p.density * f.slope / inertial,
+                      -f.gravity * (p.density - f.density) * cos_theta / inertial, 0.0])
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
+        d = p.diameter
+        c.add_grains(1, y_range=(c.bed_facts.crest_level + 0.8 * d, c.bed_facts.crest_level + 0.9 * d))
+        c.step()
+        row = int(np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0])
+        lmp.atom_array("v")[row] = (0.3, -0.3, 0.0)
+        checked = 0
+        v_before = -0.3
+        for _ in range(60):
+            row = int(np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0])
+            u_p = np.array(lmp.atom_array("v")[row])
+            rebounded = v_before < 0.0 < u_p[1]
+            force = np.array(lmp.atom_array("f")[row])
+            free = np.allclose(force, np.array(lmp.fix_array("drag")[row]) + lmp.atom_array("rmass")[row] * g_dem,
+                               rtol=0.0, atol=1e-12)
+            c.step()
+            if rebounded and free:
+                row = int(np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0])
+                drag = np.array(lmp.fix_array("drag")[row])
+                target = u_p + c.interval * g_dem
+                cosine = -drag @ target / (np.linalg.norm(drag) * np.linalg.norm(target))
+                assert cosine == pytest.approx(1.0, abs=1e-9), (drag, target)
+                checked += 1
+            v_before = u_p[1]
+    assert checked >= 1

@@ -392,7 +392,8 @@ class Coupler:
 
         With ``drag_integration = "implicit"`` the drag is implicit in the grain velocity
         (``grains.implicit_in_grain_velocity``): beta becomes beta / (1 + dt beta/m) and the target
-        u_p - u' + dt G/m (G the mean non-drag force of the last interval), so that
+        u_p - u' + dt G/m (G the non-drag force expected over the interval: ``NonDragForces.estimate``,
+        the last interval's mean, or the weight of a grain no contact acts on any more), so that
         F = beta (U + u' - u_p - dt G/m) / (1 + dt beta/m) is linear in the fluid velocity U.
 
         ``at`` are the fluid fields at the grains, ``at_drag`` where the drag samples the mean
@@ -426,7 +427,10 @@ class Coupler:
         lift = self._shear_lift(grains, at)
         if self.case.coupling.drag_integration == "implicit" and n:
             mass = self.lmp.atom_array("rmass")[grains.rows]
-            other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval)
+            # the engine's force of the last step tells which grains no contact acts on any
+            # more; its rows are stale after atoms were created or deleted (until the setup)
+            force = None if self.needs_setup else self.lmp.atom_array("f")[grains.rows]
+            other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval, force)
             other[:, 1] += lift  # the lift of this interval accelerates the grain too
             beta, shift = implicit_in_grain_velocity(beta, mass, other, self.interval)
             target += shift

@@ -4,8 +4,9 @@
 - ``implicit_drag``: the drag held over an interval, implicit in the grain velocity.
 - ``interval_impulse``: the impulse the drag gives a grain over an interval of velocity
   Verlet steps.
-- ``NonDragForces``: the mean non-drag force on each grain over the last interval (gravity
-  and contacts), from its momentum balance; ``implicit_drag`` needs it.
+- ``NonDragForces``: the non-drag force to expect on each grain over the next interval
+  (gravity and contacts): the mean over the last one, from its momentum balance, or the
+  weight of a grain no contact acts on any more; ``implicit_drag`` needs it.
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
 Pure numpy: nothing here calls the engine (``NonDragForces.in_dem`` reads the DEM's gravity
@@ -51,8 +52,8 @@ def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, oth
     """Drag held over an interval, implicit in the grain velocity.
 
     With the drag linearised about the current relative velocity, F = (m/tau) u_r, and the
-    grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts,
-    their mean over the last interval: ``NonDragForces``), the implicit drag is
+    grain velocity at the end of the interval, u_p + dt (F + G)/m (G: gravity and contacts
+    expected over the interval: ``NonDragForces.estimate``), the implicit drag is
 
         F = (F_exp - (dt/tau) G) / (1 + dt/tau),   dt/tau = dt |F_exp| / (m |u_r|).
 
@@ -66,7 +67,7 @@ def implicit_drag(explicit: np.ndarray, u_rel: np.ndarray, mass: np.ndarray, oth
     explicit : (n, 3) drag at the current relative velocity [N]
     u_rel : (n, 3) relative velocity [m/s]
     mass : (n,) DEM mass of the grains, (sigma + C_M rho) V [kg]
-    other : (n, 3) the mean non-drag force on the grains over the last interval [N]
+    other : (n, 3) the non-drag force expected on the grains over the interval [N]
     interval : coupling interval [s]
 
     Returns
@@ -90,14 +91,14 @@ def implicit_in_grain_velocity(beta: np.ndarray, mass: np.ndarray, other: np.nda
     in coefficient form, as the coupler uses it: F = beta' (U + u' - u_p - shift), linear in
     the fluid velocity U).
 
-    beta' = beta / (1 + dt beta/m) and shift = dt G/m, with G the mean non-drag force of the
-    last interval (``NonDragForces``).
+    beta' = beta / (1 + dt beta/m) and shift = dt G/m, with G the non-drag force expected over
+    the interval (``NonDragForces.estimate``).
 
     Parameters
     ----------
     beta : (n,) drag coefficient |F_D| / |u_r| at the current relative velocity [kg/s]
     mass : (n,) DEM mass of the grains [kg]
-    other : (n, 3) mean non-drag force over the last interval [N]
+    other : (n, 3) non-drag force expected over the interval [N]
     interval : coupling interval [s]
     """
     ratio = interval * beta / mass
@@ -126,11 +127,12 @@ def interval_impulse(force: np.ndarray, previous: np.ndarray, steps: int, timest
 
 
 class NonDragForces:
-    """Mean non-drag force on each grain over the last interval [N] (gravity and contacts).
+    """Non-drag force to expect on each grain over the next interval [N] (gravity and contacts).
 
-    From the grain's momentum balance over that interval, m (v_now - v_before)/dt - F_drag;
-    contact forces spike over single DEM steps, so the force of the last step alone would
-    not do. Grains seen for the first time (new, or arrived from another rank) get their
+    The mean over the last interval, from the grain's momentum balance over it, m (v_now -
+    v_before)/dt - F_drag (contact forces spike over single DEM steps, so the force of the
+    last step alone would not do), or the weight of a grain no contact acts on any more
+    (``estimate``). Grains seen for the first time (new, or arrived from another rank) get their
     weight in the DEM, m g_DEM (gravity of the DEM, ``coupling.engine.bed.gravity_vector``).
 
     The velocity of each grain is kept per LIGGGHTS atom id, in arrays that grow with the
@@ -154,8 +156,20 @@ class NonDragForces:
         return cls(np.array([g_mag * ex, g_mag * ey, 0.0]))
 
     def estimate(self, ids: np.ndarray, velocity: np.ndarray, mass: np.ndarray, drag: np.ndarray,
-                 interval_index: int, interval: float) -> np.ndarray:
-        """The mean non-drag force of the grains ``ids`` over the interval before ``interval_index``.
+                 interval_index: int, interval: float, force: np.ndarray | None = None) -> np.ndarray:
+        """The non-drag force to expect on the grains ``ids`` over the interval about to start
+        (``interval_index``): the mean over the last interval, or the weight of a grain that
+        is free of contacts now.
+
+        The mean over the last interval carries the impulse of every contact in it. For a
+        grain still in contact (resting, rolling, inside a deposit) that is the best guess of
+        the next interval's. For a grain whose contact is over (a rebound from the bed) it is
+        not: carried into the next interval's implicit drag (``implicit_in_grain_velocity``:
+        the target velocity u_p + dt G/m), it makes that drag act as if the grain's velocity
+        had changed by the collision once more, taking back about dt beta/m of the rebound
+        (a few per cent of the hop height at 1 ms). So a grain on which the engine's force of
+        the interval's last step (``force``) is its drag plus its weight, to round-off, gets
+        its weight: nothing else acts on it any more.
 
         Parameters
         ----------
@@ -166,6 +180,10 @@ class NonDragForces:
         interval_index : the number of the interval about to start; a grain counts as seen
             when it was recorded in interval ``interval_index - 1``
         interval : coupling interval [s]
+        force : (n, 3) the engine's force on the grains at the last step of the interval
+            (contacts, gravity and the drag hook) [N]; None (unknown, e.g. after atoms were
+            created or deleted, which leaves the engine's force rows stale until its next
+            setup): the mean over the last interval for every grain seen then
 
         Returns
         -------
@@ -179,11 +197,30 @@ class NonDragForces:
         unseen = self.seen[ids] != interval_index - 1
         other = (velocity - self.velocity[ids]) * (mass * (1.0 / interval))[:, None]
         other -= drag
+        weight = mass[:, None] * self.gravity[None, :]
+        if force is not None:
+            unseen |= self.out_of_contact(force, drag, weight)
         if unseen.any():
-            other[unseen] = mass[unseen, None] * self.gravity[None, :]
+            other[unseen] = weight[unseen]
         self.velocity[ids] = velocity
         self.seen[ids] = interval_index
         return other
+
+
+    @staticmethod
+    def out_of_contact(force: np.ndarray, drag: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        """Which grains no contact acts on: the engine's force ``force`` is their ``drag``
+        (the hook, lift included) plus their ``weight`` to round-off (1e-9 of the forces'
+        size; a contact ending in the step leaves far more) [bool, (n,)]."""
+        rest = force - drag - weight
+        scale = np.abs(drag).sum(axis=1) + np.abs(weight).sum(axis=1)
+        return np.abs(rest).sum(axis=1) <= CONTACT_FREE_TOLERANCE * scale
+
+
+#: Relative size of the rest of the engine's force, beyond drag and weight, below which no
+#: contact acts on a grain (``NonDragForces.out_of_contact``): summing three forces leaves
+#: about 1e-16 of them.
+CONTACT_FREE_TOLERANCE = 1e-9
 
 
 class GrainCount:
