@@ -167,7 +167,7 @@ class NonDragForces:
         not: carried into the next interval's implicit drag (``implicit_in_grain_velocity``:
         the target velocity u_p + dt G/m), it makes that drag act as if the grain's velocity
         had changed by the collision once more, taking back about dt beta/m of the rebound
-        (a few per cent of the hop height at 1 ms). So a grain on which the engine's force of
+        (1-3 % of the hop height at 1 ms: README "Drag over an interval"). So a grain on which the engine's force of
         the interval's last step (``force``) is its drag plus its weight, to round-off, gets
         its weight: nothing else acts on it any more.
 
@@ -205,7 +205,6 @@ class NonDragForces:
         self.velocity[ids] = velocity
         self.seen[ids] = interval_index
         return other
-
 
     @staticmethod
     def out_of_contact(force: np.ndarray, drag: np.ndarray, weight: np.ndarray) -> np.ndarray:
