@@ -20,7 +20,9 @@ interval"::
 
 (1000 releases of 0.2 s: 200 000 intervals, about 12 minutes each on this machine beside one
 other such run.) Everything here is the package's public API except the grain put in place
-through the engine's arrays (``Liggghts.atom_array``, as ``tests/test_stiffness.py`` does).
+through the engine's arrays (``Liggghts.atom_array``, as ``tests/test_stiffness.py`` does) and
+the coupler's state that moving it invalidates (``Coupler.needs_setup``, the velocity memory
+``Coupler.non_drag.seen``).
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ from coupling.engine.bed import BED_TYPE, MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools import verify
 from coupling.tools.common import resolve_case
+from tests.test_coupler_parts import _dem_gravity
 
 SMALL = {"domain": {"length_x": 0.1, "width": 0.03}}
 
@@ -366,7 +367,7 @@ def test_the_drag_after_a_rebound_does_not_take_the_collision_back(tmp_path):
     """A grain dropped onto the bed in still water (no fluctuations), real LIGGGHTS: in the
     interval after its rebound (the grain free of contacts again) the implicit drag is
     -beta' (u_p + dt g_DEM), the target shifted by its weight alone, so its direction is
-    that of u_p + dt g_DEM (g_DEM written out as in ``test_coupler_parts._dem_gravity``).
+    that of u_p + dt g_DEM (g_DEM written out in ``test_coupler_parts._dem_gravity``).
     Were the last interval's mean non-drag force used, with the rebound's impulse J in it, the
     target would be u_p + dt g_DEM + J/m, J/m about the velocity change of the rebound: a
     direction 27 degrees off (cosine 0.89, measured with that estimate). The direction (no
@@ -374,10 +375,7 @@ def test_the_drag_after_a_rebound_does_not_take_the_collision_back(tmp_path):
     of a few operations."""
     case = small_case(coupling={"flow": "still", "two_way": False}, dispersion={"enabled": False})
     p, f = case.particles, case.flow
-    inertial = p.density + p.added_mass * f.density
-    cos_theta = math.sqrt(1.0 - f.slope ** 2)
-    g_dem = np.array([f.gravity * p.density * f.slope / inertial,
-                      -f.gravity * (p.density - f.density) * cos_theta / inertial, 0.0])
+    g_dem = _dem_gravity(f.gravity, p.density, f.density, p.added_mass, f.slope, p.streamwise_gravity)
     with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as c:
         d = p.diameter
         c.add_grains(1, y_range=(c.bed_facts.crest_level + 0.8 * d, c.bed_facts.crest_level + 0.9 * d))

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coupling.tools.common import resolve_case
+
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "single_grain_hops.py"
 
 
@@ -30,7 +32,7 @@ def _script():
 
 def test_single_grain_releases_fall_alike_under_either_drag_integration():
     hops = _script().hops
-    d = 0.005  # S1's grains [m]
+    d = resolve_case("S1").particles.diameter
     implicit = hops("implicit", 1.0e-3, 3, 0.018)
     explicit = hops("explicit", 1.0e-3, 3, 0.018)
     assert implicit.shape == (3, 2)

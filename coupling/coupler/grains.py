@@ -25,6 +25,11 @@ from coupling.engine.bed import FluidFacts, gravity_vector
 
 log = logging.getLogger(__name__)
 
+#: Relative size of the rest of the engine's force, beyond drag and weight, below which no
+#: contact acts on a grain (``NonDragForces.out_of_contact``): summing three forces leaves
+#: about 1e-16 of them.
+CONTACT_FREE_TOLERANCE = 1e-9
+
 
 @dataclass
 class GrainSample:
@@ -194,14 +199,15 @@ class NonDragForces:
             grow = max(top + 1, 2 * self.velocity.shape[0], 64) - self.velocity.shape[0]
             self.velocity = np.vstack([self.velocity, np.zeros((grow, 3))])
             self.seen = np.concatenate([self.seen, np.full(grow, -1, dtype=np.int64)])
-        unseen = self.seen[ids] != interval_index - 1
+        # the weight for grains not seen in the last interval and for those no contact acts on
+        by_weight = self.seen[ids] != interval_index - 1
         other = (velocity - self.velocity[ids]) * (mass * (1.0 / interval))[:, None]
         other -= drag
         weight = mass[:, None] * self.gravity[None, :]
         if force is not None:
-            unseen |= self.out_of_contact(force, drag, weight)
-        if unseen.any():
-            other[unseen] = weight[unseen]
+            by_weight |= self.out_of_contact(force, drag, weight)
+        if by_weight.any():
+            other[by_weight] = weight[by_weight]
         self.velocity[ids] = velocity
         self.seen[ids] = interval_index
         return other
@@ -215,11 +221,6 @@ class NonDragForces:
         scale = np.abs(drag).sum(axis=1) + np.abs(weight).sum(axis=1)
         return np.abs(rest).sum(axis=1) <= CONTACT_FREE_TOLERANCE * scale
 
-
-#: Relative size of the rest of the engine's force, beyond drag and weight, below which no
-#: contact acts on a grain (``NonDragForces.out_of_contact``): summing three forces leaves
-#: about 1e-16 of them.
-CONTACT_FREE_TOLERANCE = 1e-9
 
 
 class GrainCount:
