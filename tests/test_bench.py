@@ -26,8 +26,8 @@ REQUIRED = ("dem_grain_steps_per_s", "coupled_over_dem", "time_split", "ranks_sp
 def test_quick_bench_prints_the_figures_as_json():
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, "-m", "coupling", "bench", "--quick", "--json"], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "coupling", "bench", "--quick", "--json", "--repeat", "2"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout)  # one JSON object, nothing else on standard output
     for key in REQUIRED:
@@ -45,6 +45,34 @@ def test_quick_bench_prints_the_figures_as_json():
     assert result["ranks"]["ranks"] == 2
     assert result["peak_memory_mib"] > 0
     assert result["machine"]["nproc"] >= 1 and len(result["machine"]["load_average"]) == 3
+    # --repeat 2: every point ran twice and reports the run of the lower ratio, the lower median
+    assert result["repeat"] == 2
+    for point in [result, erodible] + result["scaling"]:
+        assert len(point["coupled_over_dem_repeats"]) == 2
+        assert point["coupled_over_dem"] == min(point["coupled_over_dem_repeats"])
+    assert result["ranks"]["coupled_speedup"] == min(result["ranks"]["coupled_speedup_repeats"])
+
+
+def test_median_run_keeps_a_runs_figures_together():
+    """The point reported of repeated runs is one run, the one of median ratio (three runs: the
+    middle one; four: the second lowest), with every run's ratio in the order run."""
+    from coupling.tools.bench import median_run
+
+    runs = [{"coupled_over_dem": v, "exchange": e} for v, e in ((1.3, 0.3), (1.1, 0.1), (1.2, 0.2))]
+    chosen = median_run(runs)
+    assert chosen["coupled_over_dem"] == 1.2 and chosen["exchange"] == 0.2
+    assert chosen["coupled_over_dem_repeats"] == [1.3, 1.1, 1.2]
+    four = runs + [{"coupled_over_dem": 1.0, "exchange": 0.0}]
+    assert median_run(four)["exchange"] == 0.1
+    assert "coupled_over_dem_repeats" not in runs[2]  # the runs themselves are left as they were
+
+
+def test_bench_refuses_a_repeat_below_one():
+    done = subprocess.run([sys.executable, "-m", "coupling", "bench", "--quick", "--repeat", "0"], cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0
+    assert "--repeat 0 is not allowed: must be an integer >= 1" in done.stderr
+    assert "Traceback" not in done.stderr
 
 
 def test_dem_alone_replays_the_coupled_blocks_trajectory(tmp_path):

@@ -455,11 +455,28 @@ def machine_state() -> dict:
             "python": sys.version.split()[0]}
 
 
-def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -> dict:
+def median_run(runs: list[dict], key: str = "coupled_over_dem") -> dict:
+    """The run of ``runs`` whose ``key`` is the median (the lower of the two middle ones for
+    an even count), with ``key + "_repeats"``: the figure of every run, in the order run.
+    A run's figures stay together (its time split is that of its own ratio)."""
+    values = [r[key] for r in runs]
+    chosen = dict(sorted(runs, key=lambda r: r[key])[(len(runs) - 1) // 2])
+    chosen[key + "_repeats"] = values
+    return chosen
+
+
+def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, repeat: int = 1) -> dict:
     """Run the benchmark; returns its figures as one JSON-ready dict.
 
-    ``quick`` is a tiny configuration (a few seconds) that exercises every part.
+    ``quick`` is a tiny configuration (a few seconds) that exercises every part. ``repeat``
+    runs every point that many times, each in a process of its own, the points taken in turn
+    (all of them once, then all again: a change of the machine's speed falls on every
+    point alike); each point reports the run of median coupled/DEM (``median_run``) and the
+    figure of every run beside it (``coupled_over_dem_repeats``), the 2-rank speed-up the
+    median over the pairs of serial and parallel runs of one round.
     """
+    if repeat < 1:
+        raise ValueError(f"repeat = {repeat!r} is not allowed: must be >= 1")
     plan = QUICK if quick else FULL
     t0 = wallclock.monotonic()
     machine = machine_state()
@@ -469,34 +486,52 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
     else:
         main_spec = {"kind": "builtin", "case": case_name, "sim_time": plan["default_time"],
                      "blocks": plan["blocks"]}
-    log.info("bench: %s", main_spec)
-    main = run_worker(main_spec)
-    # scaling with the grain count
-    scaling = []
+    specs = {"main": (main_spec, 1)}
     for n in (QUICK_SCALING_GRAINS if quick else SCALING_GRAINS):
-        spec = {"kind": "erodible", "grains": n, "settle_time": plan["settle_time"],
-                "sim_time": point_time(plan, n), "blocks": plan["blocks"]}
-        log.info("bench: %s", spec)
-        r = run_worker(spec)
-        scaling.append({k: r[k] for k in POINT_KEYS})
-    # the two-way erodible point
+        specs[f"scaling-{n}"] = ({"kind": "erodible", "grains": n, "settle_time": plan["settle_time"],
+                                  "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
     n = QUICK_TWO_WAY_ERODIBLE_GRAINS if quick else TWO_WAY_ERODIBLE_GRAINS
-    spec = {"kind": "two_way_erodible", "grains": n,
-            "settle_time": plan["settle_time"], "sim_time": point_time(plan, n), "blocks": plan["blocks"]}
-    log.info("bench: %s", spec)
-    r = run_worker(spec)
-    two_way_erodible = {"case": r["case"], "drag_law": "di_felice", "flow": "kepsilon",
-                        **{k: r[k] for k in POINT_KEYS}}
-    # ranks over one
+    specs["two_way_erodible"] = ({"kind": "two_way_erodible", "grains": n, "settle_time": plan["settle_time"],
+                                  "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
     n_ranks = QUICK_RANKS_GRAINS if quick else RANKS_GRAINS
-    spec = {"kind": "erodible", "grains": n_ranks, "settle_time": plan["settle_time"],
-            "sim_time": plan["ranks_time"], "blocks": plan["blocks"]}
-    serial = run_worker(spec, ranks=1)
-    parallel = run_worker(spec, ranks=ranks) if ranks > 1 else serial
+    ranks_spec = {"kind": "erodible", "grains": n_ranks, "settle_time": plan["settle_time"],
+                  "sim_time": plan["ranks_time"], "blocks": plan["blocks"]}
+    specs["ranks-serial"] = (ranks_spec, 1)
+    if ranks > 1:
+        specs["ranks-parallel"] = (ranks_spec, ranks)
+    runs: dict[str, list[dict]] = {key: [] for key in specs}
+    for round_ in range(repeat):
+        for key, (spec, n_proc) in specs.items():
+            log.info("bench: round %d of %d, %s on %d rank(s)", round_ + 1, repeat, spec, n_proc)
+            runs[key].append(run_worker(spec, ranks=n_proc))
+    main = median_run(runs["main"])
+    scaling = []
+    for key in specs:
+        if key.startswith("scaling-"):
+            r = median_run(runs[key])
+            scaling.append({k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)})
+    r = median_run(runs["two_way_erodible"])
+    two_way_erodible = {"case": r["case"], "drag_law": "di_felice", "flow": "kepsilon",
+                        **{k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)}}
+    # ranks over one: the speed-up of each round's pair of runs, the median pair reported
+    pairs = []
+    for serial in runs["ranks-serial"]:
+        pairs.append({"serial": serial, "parallel": serial})
+    if ranks > 1:
+        for pair, parallel in zip(pairs, runs["ranks-parallel"]):
+            pair["parallel"] = parallel
+    for pair in pairs:
+        pair["coupled_speedup"] = (pair["parallel"]["coupled_grain_steps_per_s"]
+                                   / pair["serial"]["coupled_grain_steps_per_s"])
+    pair = median_run(pairs, "coupled_speedup")
+    serial, parallel = pair["serial"], pair["parallel"]
     ranks_result = {
         "ranks": ranks, "grains": serial["grains"],
-        "coupled_speedup": parallel["coupled_grain_steps_per_s"] / serial["coupled_grain_steps_per_s"],
+        "coupled_speedup": pair["coupled_speedup"],
+        "coupled_speedup_repeats": pair["coupled_speedup_repeats"],
         "dem_speedup": parallel["dem_grain_steps_per_s"] / serial["dem_grain_steps_per_s"],
+        "dem_speedup_repeats": [p["parallel"]["dem_grain_steps_per_s"] / p["serial"]["dem_grain_steps_per_s"]
+                                for p in pairs],
         "serial_coupled_grain_steps_per_s": serial["coupled_grain_steps_per_s"],
         "parallel_coupled_grain_steps_per_s": parallel["coupled_grain_steps_per_s"],
         "parallel_time_split": parallel["time_split"],
@@ -518,6 +553,8 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
         "coupled_over_dem": main["coupled_over_dem"],
         "coupled_over_dem_total": main["coupled_over_dem_total"],
         "block_ratios": main["block_ratios"],
+        "coupled_over_dem_repeats": main["coupled_over_dem_repeats"],
+        "repeat": repeat,
         "time_split": main["time_split"],
         "time_split_s": main["time_split_s"],
         "concurrent_s": main["concurrent_s"],
@@ -540,18 +577,28 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2) -
     return result
 
 
+def _repeats(point: dict, key: str = "coupled_over_dem") -> str:
+    """The figure of every run of a repeated point, for ``format_bench`` ('' for one run)."""
+    values = point.get(key + "_repeats") or []
+    if len(values) < 2:
+        return ""
+    return "   (median of " + ", ".join(f"{v:.3f}" for v in values) + ")"
+
+
 def format_bench(r: dict) -> str:
     """A plain-text table of the figures of ``run_bench``."""
     def pct(x):
         return f"{100 * x:5.1f} %"
     m = r["machine"]
+    rounds = f", every point run {r['repeat']} times" if r.get("repeat", 1) > 1 else ""
     lines = [f"bedload bench{' (quick)' if r['quick'] else ''}: case {r['case']}, {r['grains']} grains "
-             f"({r['mobile_grains']} mobile)",
+             f"({r['mobile_grains']} mobile){rounds}",
              f"  machine: {m['nproc']} cores, load average {m['load_average']} before, "
              f"{m['load_average_after']} after",
              f"  DEM alone      {r['dem_grain_steps_per_s'] / 1e6:8.3f} M grain-steps/s",
              f"  coupled        {r['coupled_grain_steps_per_s'] / 1e6:8.3f} M grain-steps/s",
-             f"  coupled / DEM  {r['coupled_over_dem']:8.3f}   (target <= {r['targets']['coupled_over_dem_default']})",
+             f"  coupled / DEM  {r['coupled_over_dem']:8.3f}   (target <= {r['targets']['coupled_over_dem_default']})"
+             + _repeats(r),
              "  coupled wall time: " + ", ".join(f"{k} {pct(v)}" for k, v in r["time_split"].items())]
     overlapped = r.get("concurrent_s") or {}
     if any(overlapped.values()):
@@ -564,18 +611,19 @@ def format_bench(r: dict) -> str:
     lines.append(f"    {'grains':>8}{'DEM us/gs':>11}{'coupled us/gs':>15}{'coupled/DEM':>13}{'memory MiB':>12}")
     for p in r["scaling"]:
         lines.append(f"    {p['grains']:>8d}{p['dem_us_per_grain_step']:>11.3f}{p['coupled_us_per_grain_step']:>15.3f}"
-                     f"{p['coupled_over_dem']:>13.3f}{p['peak_memory_mib']:>12.0f}")
+                     f"{p['coupled_over_dem']:>13.3f}{p['peak_memory_mib']:>12.0f}" + _repeats(p))
     lines.append(f"    cost per grain-step max/min {r['scaling_flatness']:.3f} "
                  f"(target <= {r['targets']['scaling_flatness']})")
     e = r["two_way_erodible"]
     lines.append(f"  two-way erodible bed (collision model, Di Felice drag, k-epsilon flow), {e['grains']} grains "
                  f"({e['mobile_grains']} mobile): DEM {e['dem_us_per_grain_step']:.3f} us/gs, coupled "
-                 f"{e['coupled_us_per_grain_step']:.3f} us/gs, coupled/DEM {e['coupled_over_dem']:.3f}")
+                 f"{e['coupled_us_per_grain_step']:.3f} us/gs, coupled/DEM {e['coupled_over_dem']:.3f}" + _repeats(e))
     lines.append(f"  coupled/DEM at every point at most {r['coupled_over_dem_max']:.3f} "
                  f"(target <= {r['targets']['coupled_over_dem_max']})")
     rk = r["ranks"]
     lines.append(f"  {rk['ranks']} ranks over 1 on {rk['grains']} grains: coupled x{rk['coupled_speedup']:.2f}, "
-                 f"DEM alone x{rk['dem_speedup']:.2f} (target >= {r['targets']['ranks_speedup']})")
+                 f"DEM alone x{rk['dem_speedup']:.2f} (target >= {r['targets']['ranks_speedup']})"
+                 + _repeats(rk, "coupled_speedup"))
     lines.append(f"  peak memory at {r['peak_memory_grains']} grains: {r['peak_memory_mib']:.0f} MiB")
     lines.append(f"  benchmark wall time {r['bench_wall_s']:.0f} s")
     return "\n".join(lines)

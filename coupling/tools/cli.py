@@ -673,7 +673,11 @@ def cmd_report(args) -> int:
 def cmd_bench(args) -> int:
     from coupling.tools.bench import format_bench, run_bench
 
-    result = run_bench(case_name=args.case, quick=args.quick, ranks=args.ranks)
+    if args.repeat < 1:
+        raise UserError(f"--repeat {args.repeat} is not allowed: must be an integer >= 1")
+    if args.ranks < 1:
+        raise UserError(f"--ranks {args.ranks} is not allowed: must be an integer >= 1")
+    result = run_bench(case_name=args.case, quick=args.quick, ranks=args.ranks, repeat=args.repeat)
     print(json.dumps(result) if args.json else format_bench(result))
     return 0
 
@@ -740,6 +744,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", default="default")
     p.add_argument("--quick", action="store_true", help="tiny configuration (for tests)")
     p.add_argument("--ranks", type=int, default=2)
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run every point N times, each in its own process, the points in turn; report "
+                   "the run of median coupled/DEM and every run's figure (the machine's speed moves between runs)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
