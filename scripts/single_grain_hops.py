@@ -17,6 +17,10 @@ interval"::
 
     PYTHONPATH=$PWD python scripts/single_grain_hops.py --integration explicit --save /tmp/explicit.npy
     PYTHONPATH=$PWD python scripts/single_grain_hops.py --integration implicit --paired /tmp/explicit.npy
+    PYTHONPATH=$PWD python scripts/single_grain_hops.py --stiffen 10 --paired /tmp/implicit.npy
+
+(``--stiffen``: README "Contact stiffness", the contact mechanics of one grain on the bed
+without the flow's feedback or other grains.)
 
 (1000 releases of 0.2 s: 200 000 intervals, about 12 minutes each on this machine beside one
 other such run.) Everything here is the package's public API except the grain put in place
@@ -36,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from coupling.coupler.coupler import Coupler
+from coupling.driver.guards import stiffened
 from coupling.engine.bed import MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.tools.common import resolve_case
@@ -46,11 +51,16 @@ SKIP = 0.01  # [s] after release left out of the averages
 SAMPLE = 1.0e-3  # [s] between samples (a whole number of intervals)
 
 
-def hops(integration: str, interval: float, releases: int, duration: float, seed: int = 5):
+def hops(integration: str, interval: float, releases: int, duration: float, seed: int = 5,
+         stiffen: float = 1.0):
     """Per release: the grain's mean height above the crest [m] and mean streamwise velocity
-    [m/s] from ``SKIP`` to ``duration`` after release; shape (releases, 2)."""
+    [m/s] from ``SKIP`` to ``duration`` after release; shape (releases, 2). ``stiffen``:
+    Young's modulus times that factor, with the DEM step that keeps the steps per contact
+    (``coupling.driver.guards.stiffened``)."""
     case = resolve_case("S1").replace(coupling={"flow": "log_law", "two_way": False, "interval": interval,
                                                 "drag_integration": integration})
+    if stiffen != 1.0:
+        case = stiffened(case, stiffen)
     every = int(round(SAMPLE / interval))
     if abs(every * interval - SAMPLE) > 1e-12:
         raise SystemExit(f"--interval must divide {SAMPLE} s")
@@ -92,13 +102,18 @@ def main(argv=None) -> int:
     ap.add_argument("--interval", type=float, default=1.0e-3, help="coupling interval [s] (divides 1 ms)")
     ap.add_argument("--releases", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=0.2, help="time followed per release [s]")
+    ap.add_argument("--stiffen", type=float, default=1.0, metavar="FACTOR",
+                    help="Young's modulus times FACTOR (> 0), the DEM step shortened by FACTOR^(2/5)")
     ap.add_argument("--save", help="write the per-release means (.npy)")
     ap.add_argument("--paired", help="per-release means of another run (.npy) to compare with")
     args = ap.parse_args(argv)
+    if not args.stiffen > 0.0:
+        ap.error(f"--stiffen {args.stiffen} is not allowed: must be > 0")
     logging.basicConfig(level=logging.ERROR)
-    a = hops(args.integration, args.interval, args.releases, args.duration)
+    a = hops(args.integration, args.interval, args.releases, args.duration, stiffen=args.stiffen)
     n = len(a)
-    print(f"{args.integration}, interval {args.interval:g} s, {n} releases of {args.duration:g} s: "
+    stiffness = f", E x {args.stiffen:g}" if args.stiffen != 1.0 else ""
+    print(f"{args.integration}{stiffness}, interval {args.interval:g} s, {n} releases of {args.duration:g} s: "
           f"mean height {1e3 * a[:, 0].mean():.3f} +- {1e3 * a[:, 0].std(ddof=1) / math.sqrt(n):.3f} mm, "
           f"mean u {a[:, 1].mean():.4f} +- {a[:, 1].std(ddof=1) / math.sqrt(n):.4f} m/s")
     if args.save:
