@@ -47,6 +47,13 @@ that its peak resident memory (``getrusage``, ``ru_maxrss``) is its own. The mac
 (cores, load average before and after) goes with the figures: the benchmark shares the
 machine.
 
+Repeats (``bedload bench --repeat N``, ``run_bench(repeat=N)``): every point runs N times,
+each in its own process, the points in turn (all once, then all again), and reports the run
+of median coupled/DEM with every run's figure beside it (``coupled_over_dem_repeats``; the
+2-rank speed-up likewise, over the pairs of one round): on this virtual machine one run of a
+point differs from the next by up to 15 % in coupled/DEM and 30 % in the 2-rank speed-up
+(README, Speed).
+
 Two-way erodible point (``two_way_erodible``): the sheet-flow setting of issue 11, an
 erodible bed of about 2 500 grains (collision model, three deposited layers) under the
 two-way k-epsilon flow (``coupling.flow = "kepsilon"``) at E3's slope (tau* ~ 0.175), with
