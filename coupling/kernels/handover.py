@@ -6,7 +6,7 @@ on the rank that wrote it. ``hand_over`` passes the rows of the grains that left
 since the last call to the rank that now holds them: one ``allgather`` of the leavers'
 rows (a few grains per interval cross a subdomain face), no gathering of all grains.
 Who left and who arrived is read off two boolean tables indexed by id, in time linear in the
-grains held: with ``np.setdiff1d``, which sorts both id sets, a call took 5.6-6.7 ms for
+largest id held: with ``np.setdiff1d``, which sorts both id sets, a call took 5.6-6.7 ms for
 13 000 ids, against 0.07 ms now (measured 2026-12-21); ``bedload bench``'s 2-rank point holds
 about 9 800 mobile grains per rank and hands over twice an interval (eddies, hop memory).
 """

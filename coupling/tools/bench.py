@@ -494,9 +494,11 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
         main_spec = {"kind": "builtin", "case": case_name, "sim_time": plan["default_time"],
                      "blocks": plan["blocks"]}
     specs = {"main": (main_spec, 1)}
+    scaling_keys = []
     for n in (QUICK_SCALING_GRAINS if quick else SCALING_GRAINS):
-        specs[f"scaling-{n}"] = ({"kind": "erodible", "grains": n, "settle_time": plan["settle_time"],
-                                  "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
+        scaling_keys.append(f"scaling-{n}")
+        specs[scaling_keys[-1]] = ({"kind": "erodible", "grains": n, "settle_time": plan["settle_time"],
+                                    "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
     n = QUICK_TWO_WAY_ERODIBLE_GRAINS if quick else TWO_WAY_ERODIBLE_GRAINS
     specs["two_way_erodible"] = ({"kind": "two_way_erodible", "grains": n, "settle_time": plan["settle_time"],
                                   "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
@@ -513,23 +515,17 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
             runs[key].append(run_worker(spec, ranks=n_proc))
     main = median_run(runs["main"])
     scaling = []
-    for key in specs:
-        if key.startswith("scaling-"):
-            r = median_run(runs[key])
-            scaling.append({k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)})
+    for key in scaling_keys:
+        r = median_run(runs[key])
+        scaling.append({k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)})
     r = median_run(runs["two_way_erodible"])
     two_way_erodible = {"case": r["case"], "drag_law": "di_felice", "flow": "kepsilon",
                         **{k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)}}
     # ranks over one: the speed-up of each round's pair of runs, the median pair reported
-    pairs = []
-    for serial in runs["ranks-serial"]:
-        pairs.append({"serial": serial, "parallel": serial})
-    if ranks > 1:
-        for pair, parallel in zip(pairs, runs["ranks-parallel"]):
-            pair["parallel"] = parallel
-    for pair in pairs:
-        pair["coupled_speedup"] = (pair["parallel"]["coupled_grain_steps_per_s"]
-                                   / pair["serial"]["coupled_grain_steps_per_s"])
+    parallels = runs.get("ranks-parallel", runs["ranks-serial"])  # one rank: its own speed-up, 1
+    pairs = [{"serial": serial, "parallel": parallel,
+              "coupled_speedup": parallel["coupled_grain_steps_per_s"] / serial["coupled_grain_steps_per_s"]}
+             for serial, parallel in zip(runs["ranks-serial"], parallels)]
     pair = median_run(pairs, "coupled_speedup")
     serial, parallel = pair["serial"], pair["parallel"]
     ranks_result = {
