@@ -178,6 +178,21 @@ def test_contact_count_is_zero_in_saltation_and_not_in_collision(tmp_path):
     assert counts == {"saltation": 0, "collision": 1}
 
 
+def test_a_second_instance_in_one_process_prints_nothing_to_the_console(tmp_path, capfd):
+    """LIGGGHTS warns of duplicate style-table entries (to stderr, about 240 lines) when a
+    second instance opens in a process that had one: scripts on the API run many. The lines go
+    to that instance's ``<log>.stdout`` file; stdout and stderr stay clean."""
+    from coupling.engine.liggghts import Liggghts
+
+    for k in range(2):
+        with Liggghts(tmp_path / f"log.{k}") as instance:
+            small_bed(instance)
+    out, err = capfd.readouterr()
+    assert "collision detected" not in out + err, (out + err)[:500]
+    second = (tmp_path / "log.1.stdout").read_text()
+    assert "Style collision detected" in second  # the engine did print them, there
+
+
 def test_fixed_bed_never_moves_and_is_a_random_monolayer(lmp):
     """The settled layout (poured and settled; the random dense one: tests/test_bed_layout.py)."""
     bed = small_bed(lmp, model="collision", layout="settled")

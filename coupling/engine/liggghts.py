@@ -221,9 +221,11 @@ class Liggghts:
         args = ["liggghts", "-log", str(self.log_file), "-screen", "/dev/null", "-echo", "log"]
         argv = (ctypes.c_char_p * len(args))(*[a.encode() for a in args])
         handle = ctypes.c_void_p()
-        # LIGGGHTS prints style-table warnings to the process's stdout when a second
-        # instance opens in one process: keep stdout clean for the CLI's JSON output.
-        with _stdout_to(self.log_file.with_name(self.log_file.name + ".stdout")):
+        # LIGGGHTS prints style-table warnings (about 240 lines, to stderr) when a second
+        # instance opens in one process: into the log's ``.stdout`` file, with whatever it
+        # prints to stdout, which must stay clean for the CLI's JSON output
+        self.stdout_file = self.log_file.with_name(self.log_file.name + ".stdout")
+        with _stdout_to(self.stdout_file, stderr=True):
             self._open(args, argv, comm, handle)
         self.handle = handle
         self._open_screen()
@@ -500,26 +502,31 @@ class Liggghts:
 
 
 class _stdout_to:
-    """Redirect the process's file descriptor 1 to a file for the duration of a block."""
+    """Redirect the process's file descriptor 1 (and 2, with ``stderr``) to a file for the
+    duration of a block, the C library's buffers flushed into it before they are restored."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, stderr: bool = False):
         self.path = path
+        self.fds = (1, 2) if stderr else (1,)
 
     def __enter__(self):
         import sys
         sys.stdout.flush()
-        self.saved = os.dup(1)
-        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-        os.dup2(fd, 1)
-        os.close(fd)
+        sys.stderr.flush()
+        self.saved = [os.dup(fd) for fd in self.fds]
+        target = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        for fd in self.fds:
+            os.dup2(target, fd)
+        os.close(target)
 
     def __exit__(self, *exc):
         import sys
         sys.stdout.flush()
-        libc = ctypes.CDLL(None)
-        libc.fflush(None)
-        os.dup2(self.saved, 1)
-        os.close(self.saved)
+        sys.stderr.flush()
+        _libc().fflush(None)
+        for fd, saved in zip(self.fds, self.saved):
+            os.dup2(saved, fd)
+            os.close(saved)
 
 
 def screen_file_of(log_file: str | os.PathLike, rank: int) -> Path:
