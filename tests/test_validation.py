@@ -298,7 +298,8 @@ def test_coupling_interval_guard_against_the_grain_response_time():
 
 
 def test_fluid_cfl_guard():
-    case = Case().replace(grid={"nx": 200}, coupling={"interval": 4e-3}, dem={"timestep": 8e-6})
+    # the default DEM step (1e-3/192 s) divides the 4 ms interval and passes the contact guard
+    case = Case().replace(grid={"nx": 200}, coupling={"interval": 4e-3})
     with pytest.raises(ConfigError, match="CFL"):
         preflight(case)
 

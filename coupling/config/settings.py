@@ -113,12 +113,17 @@ class ParticleConfig:
         (Joseph & Hunt 2004, J. Fluid Mech. 510: immersed friction far below the dry value
         of about 0.4).
     youngs_modulus : float
-        Young's modulus E of the (softened) grains [Pa]; default 50 MPa, a numerical value,
+        Young's modulus E of the (softened) grains [Pa]; default 1 GPa, a numerical value,
         not glass's (tens of GPa): DESIGN 4.3 allows a softer one for a longer DEM step as
-        long as the results do not depend on it. 50 MPa is the softest
-        decade at which S1 and H3 keep q_s and U_mean within 3 % of 10 E's (equivalence
-        test, ``scripts/stiffness_check.py``; README "Contact stiffness"); at the 5 MPa of
-        earlier versions H3's U_mean moved by -3.6 % and the hop heights by 12-20 %.
+        long as the results do not depend on it. A soft contact lasts long enough for an
+        oblique impact to slide along the bed grain while it lasts, so that the contact
+        normal turns and the grain rebounds less steeply: at 50 MPa (the default until
+        2026-12-21) a fast S1 impact's v_out^2, which sets the hop height, is 6.7 % below
+        that at 50 GPa (``scripts/impact_rebound.py``). 1 GPa is the softest of 0.5, 1 and
+        2 GPa at which H3's H_mean, the most sensitive headline number, stays within 3 % of
+        10 E's (+0.74 % [-0.37, +1.85] %; at 500 MPa +3.30 % [+2.07, +4.52] %;
+        ``scripts/stiffness_check.py``, README "Contact stiffness"); its DEM step is
+        ``DemConfig.timestep``.
     poisson_ratio : float
         Poisson ratio [-].
     model : str
@@ -156,7 +161,7 @@ class ParticleConfig:
     restitution: float = 0.0
     dry_restitution: float = GLASS_DRY_RESTITUTION
     friction: float = IMMERSED_GLASS_FRICTION
-    youngs_modulus: float = 5.0e7
+    youngs_modulus: float = 1.0e9
     poisson_ratio: float = 0.25
     model: str = "saltation"
     drag_law: str = "standard"
@@ -376,11 +381,11 @@ class DemConfig:
     Parameters
     ----------
     timestep : float
-        DEM time step [s]; default 1e-3/128 s = 7.8125e-6 s, 128 steps per 1 ms coupling
+        DEM time step [s]; default 1e-3/256 s = 3.906e-6 s, 256 steps per 1 ms coupling
         interval (a power of two, so that halved and doubled intervals stay whole multiples):
-        a Hertz contact of the default grains at 10 u* lasts 0.29 ms in S1, 37 steps, as
-        5 MPa had with the 2e-5 s of earlier versions (the guard asks for at least 20,
-        ``coupling.driver.guards``).
+        a Hertz contact of the default grains (1 GPa) at 10 u* lasts 81 us in H3, the fastest
+        of the fixed-bed cases, 20.9 steps (the guard asks for at least 20,
+        ``coupling.driver.guards``; S1: 22.5).
     skin : float
         Neighbour-list skin, in diameters.
     thermo_every : int
@@ -394,7 +399,7 @@ class DemConfig:
         run with the ERROR line and the command named.
     """
 
-    timestep: float = 7.8125e-6
+    timestep: float = 1.0e-3 / 256
     skin: float = 0.2
     thermo_every: int = 10000
     extra_commands: tuple = ()

@@ -52,7 +52,7 @@ LID_RESTITUTION = 1.0
 LID_FRICTION = 0.0
 #: gap between the floor wall and the lowest frozen grain once the bed is built [d]
 #: (GranularBed._clear_floor): larger than the overlap of a grain settled on the floor under
-#: its weight (about 1.3e-4 d at E = 50 MPa, 6e-4 d at 5 MPa), small against the grain
+#: its weight (about 2e-5 d at the default E = 1 GPa, 6e-4 d at 5 MPa), small against the grain
 FLOOR_CLEARANCE = 0.01
 # runs between restarts of the engine log and the journal (each run adds a few lines)
 LOG_ROTATION_RUNS = 2000

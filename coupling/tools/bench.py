@@ -121,7 +121,7 @@ def erodible_case(grains: int, settle_time: float, seed: int = 1):
     E1's flow (i_b = 0.01, h = 0.04 m) over three deposited layers of 5 mm grains on the
     frozen layer; the bed area is chosen for the grain count (about 3.4 grains per d^2). The
     contacts are those of the built-in erodible cases (read from E1: E = 5 MPa, DEM step
-    2e-5 s), not the default 50 MPa of the fixed-bed cases.
+    2e-5 s), not the default 1 GPa of the fixed-bed cases.
     """
     from coupling.config.case import Case
     from coupling.tools.common import resolve_case
