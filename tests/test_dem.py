@@ -142,8 +142,9 @@ def _two_grains_on_collision_course(bed):
 def test_mobile_grains_pass_through_or_collide_and_both_hit_the_bed(lmp, model):
     bed = small_bed(lmp, model=model, streamwise_gravity=False)
     a, b = _two_grains_on_collision_course(bed)
+    dt = bed.dem.timestep
     bed.run(1, setup=True)
-    bed.run(3500)  # 0.07 s: they meet after 0.025 s, 2.5 cm above the bed
+    bed.run(int(round(0.07 / dt)))  # 0.07 s: they meet after 0.025 s, 2.5 cm above the bed
     rows = rows_by_id(bed.lmp, [a, b])
     vx = bed.lmp.atom_array("v")[rows, 0]
     if model == "saltation":
@@ -152,8 +153,8 @@ def test_mobile_grains_pass_through_or_collide_and_both_hit_the_bed(lmp, model):
         assert vx[0] < -0.1 and vx[1] > 0.1, f"no collision: vx = {vx}"
     # then both fall on the bed and bounce: vertical velocity turns positive
     bounced = np.zeros(2, dtype=bool)
-    for _ in range(150):
-        bed.run(50)
+    for _ in range(150):  # up to 0.15 s
+        bed.run(int(round(1.0e-3 / dt)))
         rows = rows_by_id(bed.lmp, [a, b])
         bounced |= bed.lmp.atom_array("v")[rows, 1] > 0.02
         if bounced.all():
@@ -289,8 +290,9 @@ def test_lid_is_elastic_and_frictionless_and_counts_the_contact(lmp):
     out unchanged to round-off (bound 1e-12 relative). Elastic: the normal speed after the
     impact, brought back to the height of the last sample before it (1/2 v_y^2 + g_y y is
     conserved off the lid), equals the impact speed up to the integration error of velocity
-    Verlet over a Hertz contact resolved by about 50 steps, O((dt/t_c)^2) ~ 1e-3 at most
-    (bound 1e-3 absolute on the ratio); a restitution of 0.99 fails it.
+    Verlet over a Hertz contact resolved by about 35 steps (at the default 1 GPa),
+    O((dt/t_c)^2) ~ 1e-3 at most (bound 1e-3 absolute on the ratio); a restitution of 0.99
+    fails it.
     """
     bed = small_bed(lmp, slope=0.03, streamwise_gravity=False)
     g_mag, _, ey = gravity_vector(bed.particles, bed.fluid)
@@ -302,7 +304,8 @@ def test_lid_is_elastic_and_frictionless_and_counts_the_contact(lmp):
     bed.run(1, setup=True)
     assert bed.new_lid_contacts() == 0
     states, contacts = [], 0
-    for _ in range(40):
+    # 16 ms in samples of the lid's counting window (steps_per_interval DEM steps)
+    for _ in range(int(round(16.0e-3 / (bed.steps_per_interval * bed.dem.timestep)))):
         bed.run(bed.steps_per_interval)
         contacts += bed.new_lid_contacts()
         row = rows_by_id(lmp, [gid])[0]

@@ -9,11 +9,13 @@ A violation raises ``ConfigError`` with a suggested value. There is no band of "
 steps per contact that warns: the rebound of a grain from the frozen bed of S1 at 500 MPa
 (``scripts/impact_rebound.py --stiffen 10 10 10 --steps 640 192 100``, 100 paired impacts at
 (0.8, -0.25) m/s) is the same at 11.6 steps per contact at 10 u* as at 74 (mean v_out^2
-+0.02 +- 0.05 %) and at 22.3 (+0.01 +- 0.02 %): the guard's 20 already holds a margin. Formulas: Hertz contact time t_c = 2.87 (m*^2 / (R* E*^2 v))^(1/5)
-(Johnson 1985), with m* = m/2, R* = R/2, E* = E / (2 (1 - nu^2)) for two equal grains
-and the impact speed v taken as 10 u*; Rayleigh time T_R = pi R sqrt(rho_p/G) /
-(0.1631 nu + 0.8766), G = E / (2 (1 + nu)) (Ning & Thornton); tau_p = w_s (sigma + C_M rho)
-/ ((sigma - rho) g), w_s the terminal velocity (the case's measured one when given).
++0.02 +- 0.05 %) and at 22.3 (+0.01 +- 0.02 %): the guard's 20 already holds a margin.
+
+Formulas: Hertz contact time t_c = 2.87 (m*^2 / (R* E*^2 v))^(1/5) (Johnson 1985), with
+m* = m/2, R* = R/2, E* = E / (2 (1 - nu^2)) for two equal grains and the impact speed v
+taken as 10 u*; Rayleigh time T_R = pi R sqrt(rho_p/G) / (0.1631 nu + 0.8766), G = E / (2 (1
++ nu)) (Ning & Thornton); tau_p = w_s (sigma + C_M rho) / ((sigma - rho) g), w_s the terminal
+velocity (the case's measured one when given).
 """
 
 from __future__ import annotations
