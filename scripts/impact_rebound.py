@@ -6,8 +6,8 @@ drag held over a coupling interval and of other grains. The bed is built once at
 E and written to a restart file; every stiffness restores the same bed (the same frozen
 grains, to the bit) and the grain is thrown at the same points, so the differences are
 paired. Gravity is the submerged weight of the DEM (the still water's buoyancy), the
-streamwise weight off. The grain starts 0.3 d above contact height above a random point of
-the middle of the bed with velocity (u, v, 0) and no spin; the DEM runs two steps at a time
+streamwise weight off. The grain starts above a random point of the middle of the bed, 0.3 d
+above contact height over the highest frozen grain, with velocity (u, v, 0) and no spin; the DEM runs two steps at a time
 until the grain, having touched a frozen grain, is clear of all of them (centre distance >= d),
 and its velocity then is the rebound (u_out, v_out), with the contact's duration. A grain that
 settles into a pocket instead is left out (reported as a count).
@@ -91,7 +91,7 @@ def rebounds(case: Case, directory: Path, label: str, bed_files, points: np.ndar
     with Liggghts(directory / f"{label}.log") as lmp:
         bed = GranularBed(lmp, case.particles, case.bed, case.domain, case.dem, _fluid(case), seed=1)
         bed.restore(restart, facts, forces)
-        # the highest frozen grain under the point sets where contact can begin
+        # released 0.3 d above contact height over the highest frozen grain, whatever lies below
         for k, (x, z) in enumerate(points):
             row = int(np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)[0])
             lmp.atom_array("x")[row] = (x, float(centres[:, 1].max()) + (1.0 + START_GAP) * d, z)
