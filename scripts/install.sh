@@ -24,9 +24,9 @@ if [ ! -x .venv/bin/python ]; then
     echo "bedload install: creating .venv"
     "$PYTHON" -m venv .venv
 fi
-# reinstall only when the package definition changed
+# reinstall only when the package definition or the compiled kernels' source changed
 stamp=".venv/.bedload-installed"
-want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+want="$(cat pyproject.toml setup.py coupling/kernels/_native.c | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "bedload install: pip install -e .[mpi,test]"
     .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[mpi,test]"

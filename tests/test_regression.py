@@ -10,16 +10,21 @@ the numbers comes from a change of the code. A change that only reorders floatin
 work moves the chaotic grain trajectories onto another realisation of the same statistics:
 it changes the numbers by about the seed-to-seed spread, and must pass. A change of the
 physics that moves a number by more than that must fail. With the spread s measured from
-n = 4 seeds, a new single run falls within t s sqrt(1 + 1/n) of the seed-1 value of the
-reference with 95 % probability (prediction interval, t = 3.182 the two-sided 95 % point of
-Student's t with n - 1 = 3 degrees of freedom): bound = 3.182 * sqrt(1.25) * s = 3.558 s.
-The spread and the bound of every number are stored in the JSON file.
+n = 8 seeds, a new single run falls within t s sqrt(1 + 1/n) of the seed-1 value of the
+reference with probability 1 - a (prediction interval, t the two-sided 1 - a point of
+Student's t with n - 1 = 7 degrees of freedom). The suite makes 14 such comparisons (2 cases,
+7 numbers), so a is set for the family: 1 - a = 0.95^(1/14) (Sidak), and a change that only
+reorders floating-point work passes all 14 with 95 % probability: t = 4.280, bound = 4.280 *
+sqrt(1.125) * s = 4.539 s. (Until 2026-12-21 each comparison had its own 95 % from 4 seeds,
+3.558 s: a reordering then failed one of the 14 with a probability of about one half, and did:
+the compiled kernels moved H3's H_max by 4.5 spreads.) The spread and the bound of every
+number are stored in the JSON file.
 
-The reference is rewritten only on request, from 4 runs of each case one after the other::
+The reference is rewritten only on request, from 8 runs of each case one after the other::
 
     PYTHONPATH=$PWD nice python -m pytest tests/test_regression.py --regenerate-reference
 
-(about 8 runs of a minute or two each); otherwise a missing file is a failure.
+(about 16 runs of a minute or two each); otherwise a missing file is a failure.
 """
 
 from __future__ import annotations
@@ -32,20 +37,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from scipy import stats
+
 from coupling.config.case import Case, load_case
 from coupling.driver.run import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE_DIR = Path(__file__).resolve().parent / "reference"
 
-SEEDS = (1, 2, 3, 4)
+SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)
 TEST_SEED = 1
 SHORTENED = {"supply": {"min_spinup": 0.0, "max_spinup": 1.0}, "run": {"sim_time": 2.0}}
 #: summary keys compared (scalars of the summary)
 QUANTITIES = ("U_mean", "u_star_bed", "q_s", "n_mobile", "H_mean", "H_max", "n_hops")
-#: Student's t, two-sided 95 %, 3 degrees of freedom (4 seeds), and the prediction factor
-T_95_3DOF = 3.182
-BOUND_FACTOR = T_95_3DOF * math.sqrt(1.0 + 1.0 / len(SEEDS))
+CASES = ("S1", "H3")
+#: comparisons the suite makes, and the level of each that gives the family 95 % (Sidak)
+COMPARISONS = len(CASES) * len(QUANTITIES)
+LEVEL = 0.95 ** (1.0 / COMPARISONS)
+#: Student's t at that level (two-sided), len(SEEDS) - 1 degrees of freedom, and the
+#: prediction factor of one new run
+T_FAMILY = float(stats.t.ppf(0.5 + 0.5 * LEVEL, len(SEEDS) - 1))
+BOUND_FACTOR = T_FAMILY * math.sqrt(1.0 + 1.0 / len(SEEDS))
 REGENERATE = "PYTHONPATH=$PWD nice python -m pytest tests/test_regression.py --regenerate-reference"
 
 
@@ -78,9 +90,10 @@ def regenerate(name: str, tmp_path: Path) -> dict:
                            "mean": float(values.mean()), "spread": spread, "bound": BOUND_FACTOR * spread}
     reference = {
         "case": name, "model": "saltation", "shortened": SHORTENED, "test_seed": TEST_SEED, "seeds": list(SEEDS),
-        "bound_rule": f"bound = t(0.975, 3 dof) sqrt(1 + 1/4) spread = {BOUND_FACTOR:.4f} x spread, spread = "
-                      "sample standard deviation (ddof = 1) of the 4 seeds: the 95 % prediction interval of one "
-                      "new run",
+        "bound_rule": f"bound = t(0.5 + {LEVEL:.6f}/2, {len(SEEDS) - 1} dof) sqrt(1 + 1/{len(SEEDS)}) spread = "
+                      f"{BOUND_FACTOR:.4f} x spread, spread = sample standard deviation (ddof = 1) of the "
+                      f"{len(SEEDS)} seeds: the prediction interval of one new run at the level that gives the "
+                      f"suite's {COMPARISONS} comparisons 95 % together (Sidak)",
         "commit": _commit(), "regenerate": REGENERATE, "quantities": quantities,
     }
     REFERENCE_DIR.mkdir(exist_ok=True)
@@ -100,7 +113,7 @@ def compare(numbers: dict, reference: dict) -> list[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["S1", "H3"])
+@pytest.mark.parametrize("name", CASES)
 def test_shortened_case_agrees_with_its_reference(name, tmp_path, regenerate_reference):
     path = REFERENCE_DIR / f"{name}.json"
     if regenerate_reference:
@@ -111,6 +124,9 @@ def test_shortened_case_agrees_with_its_reference(name, tmp_path, regenerate_ref
         reference = json.loads(path.read_text())
         assert reference["shortened"] == SHORTENED and reference["test_seed"] == TEST_SEED, \
             f"{path} was made for another shortened case; regenerate it: {REGENERATE}"
+        assert reference["seeds"] == list(SEEDS), f"{path} was made from other seeds; regenerate it: {REGENERATE}"
+        for key, q in reference["quantities"].items():  # the stored bound is this module's rule
+            assert q["bound"] == pytest.approx(BOUND_FACTOR * q["spread"], rel=1e-12), (key, q)
         assert set(reference["quantities"]) == set(QUANTITIES)
         numbers = run_numbers(name, TEST_SEED, tmp_path / name)
     # The reference must be able to tell a change: every spread is well below the value

@@ -89,6 +89,7 @@ from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_sour
 from coupling.kernels.drag import drag_coefficient, terminal_velocity_scale
 from coupling.kernels.exchange import (interpolate_stack, projection_stencil, sheltered_drag, sheltering_factor,
                                       sphere_volume_in_cells)
+from coupling.kernels import native
 from coupling.kernels.handover import hand_over
 from coupling.kernels.lift import shear_lift_force
 
@@ -162,6 +163,7 @@ class Coupler:
     """
 
     def __init__(self, case: Case, lmp: Liggghts, restore: dict | None = None):
+        native.check()  # no run on other loops than BEDLOAD_KERNELS asks for
         self.case = case
         self.lmp = lmp
         self.comm = lmp.comm

@@ -9,8 +9,9 @@
   weight of a grain no contact acts on any more; ``implicit_drag`` needs it.
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
-Pure numpy: nothing here calls the engine (``NonDragForces.in_dem`` reads the DEM's gravity
-from the configuration).
+Numpy (``NonDragForces.estimate`` runs the same loop compiled when it is built:
+``coupling.kernels.native``); nothing here calls the engine (``NonDragForces.in_dem`` reads the
+DEM's gravity from the configuration).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from coupling.config.settings import ParticleConfig
 from coupling.engine.bed import FluidFacts, gravity_vector
+from coupling.kernels import native
 
 log = logging.getLogger(__name__)
 
@@ -199,6 +201,9 @@ class NonDragForces:
             grow = max(top + 1, 2 * self.velocity.shape[0], 64) - self.velocity.shape[0]
             self.velocity = np.vstack([self.velocity, np.zeros((grow, 3))])
             self.seen = np.concatenate([self.seen, np.full(grow, -1, dtype=np.int64)])
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            return native.non_drag_forces(ids, velocity, mass, drag, force, self.gravity, self.velocity, self.seen,
+                                          interval_index, interval, CONTACT_FREE_TOLERANCE)
         # the weight for grains not seen in the last interval and for those no contact acts on
         by_weight = self.seen[ids] != interval_index - 1
         other = (velocity - self.velocity[ids]) * (mass * (1.0 / interval))[:, None]

@@ -3,7 +3,8 @@
 ``run.h5``::
 
     /                     attrs: case (JSON of the full configuration), case_name, model,
-                          bedload_version, liggghts_version, created, command, seed
+                          bedload_version, liggghts_version, kernels (the exchange kernels' loops:
+                          "compiled" or "numpy", coupling.kernels.native), created, command, seed
     /grid                 y_centres, y_faces, x_centres, dy              (datasets)
     /bed                  attrs: n_bed, crest_level, packing, coverage, y_origin, fluid_bottom, n_deposit,
                           trough_level, zero_plane_level (fluid coordinates [m]), bed_level_offset [m],

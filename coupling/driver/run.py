@@ -50,6 +50,7 @@ from coupling.driver.supply import SupplyController, initial_grain_count
 from coupling.driver.uncertainty import batch_means
 from coupling.engine.bed import BedFacts
 from coupling.engine.liggghts import Liggghts, version_line
+from coupling.kernels import native
 
 log = logging.getLogger(__name__)
 
@@ -203,6 +204,7 @@ class Run:
             self.file.write_header(
                 {"case": case.to_json(), "case_name": case.name, "model": case.particles.model,
                  "bedload_version": VERSION, "liggghts_version": version_line(self.out / "liggghts.log") or "",
+                 "kernels": native.kernels(),
                  "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                  "command": self.command, "seed": case.run.seed, "preset": case.physics.preset,
                  "restitution": case.contact_restitution, "friction": case.particles.friction},
@@ -600,6 +602,7 @@ class Run:
             **_exchange_summary(c),
             "grains_lost": int(c.grains_lost),
             "momentum_budget": c.momentum_budget() if self.measuring else None,
+            "kernels": native.kernels(),
             "wall_time": round(wall, 3),
             "stop_reason": reason,
             "seed": case.run.seed,

@@ -34,6 +34,9 @@ rho (1 - C) V_cell it gives S_k. Because F_D(u_r) = g(|u_r|) u_r with
 g(|u_r|)|u_r| increasing, F_D is a monotone map and s_i <= 0 for every grain:
 inertial grains drain turbulent energy.
 
+``EddyDispersion.sample`` rebuilds the fluctuations with a compiled loop of the same
+operations when it is built (``coupling.kernels.native``; the draws stay numpy's).
+
 References
 ----------
 Nezu, I. & Nakagawa, H. (1993). Turbulence in Open-Channel Flows. IAHR
@@ -50,6 +53,7 @@ from __future__ import annotations
 import numpy as np
 
 from coupling.config.settings import DispersionConfig
+from coupling.kernels import native
 from coupling.kernels.drag import DragLaw, drag_force
 
 #: Fraction of k/eps giving the Lagrangian integral time scale of the eddies.
@@ -280,6 +284,9 @@ class EddyDispersion:
             self._remaining[expired] = eddy_lifetime(np.asarray(k)[position], np.asarray(eps)[position],
                                                      p.lifetime_factor)
 
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            return native.fluctuations(ids, self._r_u, self._r_2, self._remaining, k, nu_t, dUdy,
+                                       p.c_u, p.c_v, p.max_correlation, dt)
         u_fluct, v_fluct = correlated_fluctuations(self._r_u[ids], self._r_2[ids], k, nu_t, dUdy,
                                                    p.c_u, p.c_v, p.max_correlation)
         self._remaining[ids] -= dt

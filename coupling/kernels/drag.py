@@ -53,6 +53,10 @@ where the reference law C_D = 0.4 + 24/Re_p is 19-44 % low at Re_p = 50-500. The
 written with C_D Re_p, which tends to 24 as Re_p -> 0 (no division by Re_p):
 F_D = (pi/8) rho nu d (C_D Re_p) u_r.
 
+The coefficients of one grain diameter are computed by a compiled loop of the same
+operations when it is built (``coupling.kernels.native``; the C library's log10, pow and exp
+may differ from numpy's in the last bits).
+
 References
 ----------
 Clift, R., Grace, J. R. & Weber, M. E. (1978). Bubbles, Drops, and Particles.
@@ -75,6 +79,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from coupling.config.settings import A_2, A_3, DRAG_LAWS
+from coupling.kernels import native
 
 @dataclass(frozen=True)
 class DragLaw:
@@ -247,6 +252,13 @@ def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "
     if u_rel.ndim != 2 or u_rel.shape[1] not in (2, 3):
         raise ValueError(f"u_rel must have shape (n, 2) or (n, 3), got {u_rel.shape}")
     d = np.asarray(diameter, dtype=float)
+    if law.name == "di_felice" and voidage is None:
+        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+    if native.enabled and d.ndim == 0 and law.name in native.LAW_CODES:  # the same loop compiled (`native`)
+        scale = 0.125 * np.pi * density if law.name == "reference" else 0.125 * np.pi * density * viscosity
+        alpha = None if voidage is None or law.name != "di_felice" else np.broadcast_to(
+            np.asarray(voidage, dtype=float), u_rel.shape[:1])
+        return native.drag_coefficient(u_rel, law.name, scale, float(d), law.c_d_infinity, viscosity, alpha)
     speed = np.sqrt(np.einsum("ij,ij->i", u_rel, u_rel))
     if law.name == "reference":
         # (pi/8) rho d^2 (C_Dinf |u_r| + 24 nu/d): equal to 1/2 rho C_D A_2 d^2 |u_r|, finite at u_r = 0.
@@ -255,8 +267,6 @@ def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "
         # 1/2 rho C_D A_2 d^2 |u_r| = (pi/8) rho nu d (C_D Re_p), finite at u_r = 0
         coefficient = (0.125 * np.pi * density * viscosity) * d * standard_drag_times_reynolds(speed * d / viscosity)
     else:
-        if voidage is None:
-            raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
         alpha = np.asarray(voidage, dtype=float)
         if np.any(~(alpha > 0.0)) or np.any(alpha > 1.0):
             raise ValueError("voidage must lie in (0, 1] at every grain")

@@ -62,7 +62,10 @@ Grains to fluid (projection, DESIGN §5 step 5)
 
 Implementation: the interpolation is four gathers of the stacked fields, the
 projection one ``np.bincount`` over every (stencil entry, column) pair; there is
-no loop over grains and nothing is built per call that grows with the grid.
+no loop over grains and nothing is built per call that grows with the grid. The
+1DV interpolation and projection entries and the stencil's projection and gather
+run the same operations as compiled loops when they are built
+(``coupling.kernels.native``: same results, a few microseconds per call).
 
 References
 ----------
@@ -86,6 +89,7 @@ import scipy.sparse as sparse
 from cfd.grid import Grid
 
 from coupling.config.roughness import roughness_layer_factor
+from coupling.kernels import native
 
 # Largest lookup table used to locate grains among the y faces/centres; beyond it
 # (extremely stretched grids) the location falls back to a binary search.
@@ -315,15 +319,21 @@ def log_law_factor(grid: Grid, y, roughness: float) -> np.ndarray:
         ln(30 y/k_s)/ln(30 y_1/k_s) for k_s/30 < y < y_1, 0 for y <= k_s/30,
         1 for y >= y_1.
     """
+    y0, inv_y0, inv_log = _log_law_constants(grid, roughness)
+    y = np.asarray(y, dtype=float)
+    factor = np.log(np.maximum(y, y0) * inv_y0) * inv_log
+    return np.minimum(factor, 1.0, out=factor)
+
+
+def _log_law_constants(grid: Grid, roughness: float) -> tuple[float, float, float]:
+    """y_0 = k_s/30, 1/y_0 and 1/ln(y_1/y_0) of `log_law_factor`, checked."""
     if not roughness > 0.0:
         raise ValueError(f"roughness k_s = {roughness!r} is not allowed: must be > 0 m")
     y1 = float(grid.y_centres[0])
     y0 = roughness / 30.0
     if not y1 > y0:
         raise ValueError(f"the log law needs the first cell centre y_1 = {y1!r} m above k_s/30 = {y0!r} m")
-    y = np.asarray(y, dtype=float)
-    factor = np.log(np.maximum(y, y0) * (1.0 / y0)) * (1.0 / np.log(y1 / y0))
-    return np.minimum(factor, 1.0, out=factor)
+    return y0, 1.0 / y0, float(1.0 / np.log(y1 / y0))
 
 
 def interpolate_to_particles(grid: Grid, field, x, y) -> np.ndarray:
@@ -420,6 +430,12 @@ def interpolate_stack(grid: Grid, names: list[str], stack: np.ndarray, x, y,
         raise ValueError(f"log_law_fields {sorted(unknown)} are not among the fields {sorted(names)}")
     if not names:
         return {}
+    if native.enabled and grid.nx == 1:  # the same loop compiled (`coupling.kernels.native`)
+        x, y = _check_positions(x, y)
+        y0, inv_y0, inv_log = _log_law_constants(grid, log_law_roughness) if corrected else (1.0, 1.0, 1.0)
+        flags = bytes(name in corrected for name in names)
+        values = native.interpolate_rows(grid.y_centres, stack, y, flags, inv_y0, y0, inv_log)
+        return dict(zip(names, values))
     weights = bilinear_weights(grid, x, y)
     values = weights.apply_columns(stack)
     if corrected:
@@ -553,6 +569,10 @@ def _projection_entries(grid: Grid, x, y, diameter) -> tuple[np.ndarray, np.ndar
     d = _check_diameter(diameter, n)
     if n == 0:
         return np.zeros((0, 0), dtype=np.intp), np.zeros((0, 0)), 1
+    if native.enabled and nx == 1 and np.ndim(d) == 0:  # the same loop compiled (`coupling.kernels.native`)
+        jj, w_y = native.stencil_rows(grid.y_faces, _folded_faces(grid), y, d, grid.y_bottom, grid.depth,
+                                      _span_capacity(grid, d))
+        return jj, w_y, 1
     half = 0.5 * d
     y_c = y.clip(grid.y_bottom - half, grid.depth + half)
     lo, hi = y_c - half, y_c + half
@@ -576,6 +596,13 @@ def _projection_entries(grid: Grid, x, y, diameter) -> tuple[np.ndarray, np.ndar
     cols = (jj * nx)[:, None, :] + cells_x[None, :, :]
     vals = w_y[:, None, :] * weights_x[None, :, :]
     return cols.reshape(span * n_x, n), vals.reshape(span * n_x, n), n_x
+
+
+@lru_cache(maxsize=64)
+def _span_capacity(grid: Grid, diameter: float) -> int:
+    """The most y-cells an interval of length ``diameter`` can meet on ``grid`` (an interval
+    of length d meets at most ceil(d / smallest dy) + 1 cells; cached: grids are immutable)."""
+    return min(grid.ny, int(np.ceil(diameter / float(np.min(grid.dy)))) + 1)
 
 
 def projection_matrix(grid: Grid, x, y, diameter) -> sparse.csr_array:
@@ -641,6 +668,8 @@ class ProjectionStencil:
         values = np.asarray(values, dtype=float)
         if self.matrix is not None:
             return np.asarray(self.matrix.T @ values)
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            return native.project(self.index, self.weight, values, self.n_cells)
         n, m = values.shape
         # one bincount over the entries in the order (column c, grain p, slot s) into the bins
         # cell m + c, the rows of the (n_cells, m) result: for every cell of every column the
@@ -656,6 +685,8 @@ class ProjectionStencil:
         fields = np.asarray(fields, dtype=float)
         if self.matrix is not None:
             return np.stack([self.matrix @ f for f in fields])
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            return native.gather(self.index, self.weight, fields)
         terms = np.take(fields, self.index, axis=1)  # (m, S, n): every entry's cell value
         terms *= self.weight
         out = np.zeros((fields.shape[0], self.index.shape[1]))

@@ -84,6 +84,7 @@ import numpy as np
 
 from coupling.config.packing import DEPOSIT_LAYER_FILL, HEX_MONOLAYER
 from coupling.config.settings import BedKind
+from coupling.kernels import native
 
 log = logging.getLogger(__name__)
 
@@ -271,7 +272,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
         accounted = sum(split.values())
         split["other"] = max(coupled_wall - accounted, 0.0)
         return {
-            "case": case.name, "model": case.particles.model, "bed": case.bed.kind,
+            "case": case.name, "model": case.particles.model, "bed": case.bed.kind, "kernels": native.kernels(),
             "grains": int(natoms), "mobile_grains": int(n_mobile),
             "ranks": 1 if comm is None else comm.Get_size(),
             "dem_steps_per_interval": steps, "intervals": intervals, "sim_time": intervals * c.interval,

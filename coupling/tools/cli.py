@@ -31,6 +31,7 @@ from pathlib import Path
 
 from coupling.config.engine_commands import unrestricted_engine_commands
 from coupling.config.settings import BedKind
+from coupling.kernels import native
 from coupling.tools.common import UserError, builtin_case_names, mpi_comm, resolve_case, under_mpirun, world_rank
 
 EXIT_USAGE = 2
@@ -775,6 +776,10 @@ def main(argv: list[str] | None = None) -> int:
     unrestricted = (unrestricted_engine_commands() if getattr(args, "allow_engine_commands", False)
                     else contextlib.nullcontext())
     try:
+        try:
+            native.check()  # BEDLOAD_KERNELS names loops that can be had
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
         with unrestricted:
             return args.func(args)
     except UserError as exc:

@@ -2,7 +2,8 @@
 
 Checks, each in a subprocess so that a crashing library cannot take the doctor down:
 the LIGGGHTS library (found where, its version line, opens and runs a command),
-mpi4py and mpirun (a 2-rank hello), and the Python packages.
+mpi4py and mpirun (a 2-rank hello), and the Python packages; and which loops the exchange
+kernels run (compiled or numpy: ``coupling.kernels.native``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from coupling.engine.liggghts import INSTALL_ADVICE, LiggghtsNotFound, find_library
+from coupling.kernels import native
 
 PACKAGES = ("numpy", "scipy", "h5py", "matplotlib", "tqdm", "pytest", "mpi4py")
 
@@ -42,7 +44,8 @@ def mpi_env() -> dict:
 
 def diagnose() -> dict:
     """Collect the facts; ``usable`` is False when bedload cannot run here."""
-    report: dict = {"python": sys.version.split()[0], "liggghts": {}, "mpi": {}, "packages": {}}
+    report: dict = {"python": sys.version.split()[0], "liggghts": {}, "mpi": {}, "packages": {},
+                    "kernels": native.description}
     root = str(Path(__file__).resolve().parents[1])
     try:
         path = find_library()
@@ -100,6 +103,7 @@ def format_report(report: dict) -> str:
         lines.append(f"LIGGGHTS    NOT USABLE: {lig.get('error')}")
     mpi = report["mpi"]
     lines.append(f"mpirun      {mpi['mpirun'] or 'not found'}")
+    lines.append(f"kernels     {report['kernels']}")
     lines.append(f"mpi4py      {mpi['mpi4py'] or 'not installed'}; 2 ranks {'work' if mpi['ranks_ok'] else 'do not work'}")
     for name, version in report["packages"].items():
         lines.append(f"  {name:<10}{version or 'missing'}")

@@ -1,0 +1,519 @@
+/* Compiled loops of the exchange kernels, for the few-grain intervals where numpy's
+ * per-call cost dominates (coupling/kernels/native.py; README "Speed").
+ *
+ * Every function here is the loop of one numpy kernel of coupling/kernels/exchange.py or
+ * coupling/kernels/drag.py, with the same floating-point operations in the same order:
+ *
+ *   interpolate_rows   exchange.interpolate_stack on a grid of one column (nx = 1)
+ *   stencil_rows       exchange._projection_entries on a grid of one column (nx = 1)
+ *   project            exchange.ProjectionStencil.project
+ *   gather             exchange.ProjectionStencil.gather
+ *   drag_coefficient   drag.drag_coefficient (laws "reference", "standard", "di_felice")
+ *   fluctuations       dispersion.EddyDispersion.sample after its draws (correlated_fluctuations
+ *                      of the held draws, and the lifetimes counted down)
+ *   non_drag_forces    coupler.grains.NonDragForces.estimate (the loop of the coupler's
+ *                      grain side that the implicit drag needs)
+ *
+ * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
+ * compiler does not contract a * b + c into one fused operation (built with
+ * -ffp-contract=off, setup.py); log, log10, exp and pow are the C library's, which may
+ * differ from numpy's own vectorised ones in the last bit (tests/test_kernels_native.py
+ * states the bound).
+ *
+ * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
+ * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
+ * Python wrappers, which are the only callers.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+/* numpy's maximum and minimum: NaN propagates */
+static inline double np_max(double a, double b) { return (a >= b || a != a) ? a : b; }
+static inline double np_min(double a, double b) { return (a <= b || a != a) ? a : b; }
+
+/* index of the last point <= y in a strictly increasing array (np.searchsorted(points, y,
+ * side="right") - 1): -1 below the first point; NaN lies beyond the last point */
+static Py_ssize_t last_below(const double *points, Py_ssize_t n, double y)
+{
+    Py_ssize_t lo = 0, hi = n;  /* the answer + 1 lies in [lo, hi] */
+    if (y != y)
+        return n - 1;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (points[mid] <= y)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo - 1;
+}
+
+static int check_size(const Py_buffer *b, Py_ssize_t items, Py_ssize_t itemsize, const char *name)
+{
+    if (b->len != items * itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, items * itemsize);
+        return -1;
+    }
+    return 0;
+}
+
+/* interpolate_rows(y_centres, stack, y, corrected, out, inv_y0, y0, inv_log)
+ *
+ * stack (m, ny): m cell fields of a one-column grid; y (n,); corrected (m,) bytes, nonzero
+ * for the fields that follow the log law below the first centre (factor
+ * min(log(max(y, y0) * inv_y0) * inv_log, 1)); out (m, n). */
+static PyObject *interpolate_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer yc, stack, y, corrected, out;
+    double inv_y0, y0, inv_log;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*w*ddd", &yc, &stack, &y, &corrected, &out, &inv_y0, &y0, &inv_log))
+        return NULL;
+    Py_ssize_t ny = yc.len / 8, n = y.len / 8, m = corrected.len;
+    if (ny < 2) {
+        PyErr_SetString(PyExc_ValueError, "interpolate_rows: fewer than two cell centres");
+        goto done;
+    }
+    if (check_size(&stack, m * ny, 8, "stack") || check_size(&out, m * n, 8, "out"))
+        goto done;
+    const double *c = yc.buf, *f = stack.buf, *yp = y.buf;
+    const unsigned char *log_law = corrected.buf;
+    double *o = out.buf;
+    int any_log = 0;
+    for (Py_ssize_t r = 0; r < m; r++)
+        any_log |= log_law[r] != 0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double yy = yp[p];
+        Py_ssize_t j = last_below(c, ny, yy);
+        if (j < 0)
+            j = 0;
+        if (j > ny - 2)
+            j = ny - 2;
+        double w_north = (yy - c[j]) / (c[j + 1] - c[j]);
+        w_north = np_min(np_max(w_north, 0.0), 1.0);
+        double w_south = 1.0 - w_north;
+        double factor = 1.0;
+        if (any_log)
+            factor = np_min(log(np_max(yy, y0) * inv_y0) * inv_log, 1.0);
+        for (Py_ssize_t r = 0; r < m; r++) {
+            const double *row = f + r * ny;
+            double v = row[j] * w_south;
+            v += row[j + 1] * w_north;
+            if (log_law[r])
+                v *= factor;
+            o[r * n + p] = v;
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&yc);
+    PyBuffer_Release(&stack);
+    PyBuffer_Release(&y);
+    PyBuffer_Release(&corrected);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* stencil_rows(faces, folded, y, d, y_bottom, depth, index, weight) -> span
+ *
+ * The projection entries of grains at heights y (n,) of diameter d on a one-column grid of
+ * y faces ``faces`` (ny + 1,) (``folded``: the same with -inf and +inf at the ends): the
+ * y-cells j_lo + k, k < span, of each grain's interval [y_c - d/2, y_c + d/2] and its
+ * length in each over d, into index and weight (capacity, n) rows [0, span). Returns
+ * -span, writing nothing, when span exceeds the capacity (the caller grows the arrays). */
+static PyObject *stencil_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer faces, folded, y, index, weight;
+    double d, y_bottom, depth;
+    PyObject *result = NULL;
+    Py_ssize_t *lo_hi = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*dddw*w*", &faces, &folded, &y, &d, &y_bottom, &depth, &index, &weight))
+        return NULL;
+    Py_ssize_t nf = faces.len / 8, ny = nf - 1, n = y.len / 8;
+    Py_ssize_t capacity = n ? weight.len / 8 / n : 0;
+    if (ny < 1 || check_size(&folded, nf, 8, "folded") || check_size(&index, capacity * n, sizeof(Py_ssize_t), "index")
+            || check_size(&weight, capacity * n, 8, "weight"))
+        goto done;
+    const double *fa = faces.buf, *ff = folded.buf, *yp = y.buf;
+    double half = 0.5 * d, y_min = y_bottom - half, y_max = depth + half;
+    lo_hi = PyMem_Malloc(2 * (size_t)(n ? n : 1) * sizeof(Py_ssize_t));
+    if (lo_hi == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_ssize_t span = 0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double y_c = np_min(np_max(yp[p], y_min), y_max);
+        Py_ssize_t j_lo = last_below(fa, nf, y_c - half), j_hi = last_below(fa, nf, y_c + half);
+        j_lo = j_lo < 0 ? 0 : (j_lo > ny - 1 ? ny - 1 : j_lo);
+        j_hi = j_hi < 0 ? 0 : (j_hi > ny - 1 ? ny - 1 : j_hi);
+        lo_hi[2 * p] = j_lo;
+        lo_hi[2 * p + 1] = j_hi;
+        if (j_hi - j_lo + 1 > span)
+            span = j_hi - j_lo + 1;
+    }
+    if (span > capacity) {
+        result = PyLong_FromSsize_t(-span);
+        goto done;
+    }
+    Py_ssize_t *ix = index.buf;
+    double *w = weight.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double y_c = np_min(np_max(yp[p], y_min), y_max);
+        double lo = y_c - half, hi = y_c + half;
+        Py_ssize_t j_lo = lo_hi[2 * p], j_hi = lo_hi[2 * p + 1];
+        for (Py_ssize_t k = 0; k < span; k++) {
+            Py_ssize_t j = j_lo + k, jj = j < ny - 1 ? j : ny - 1;
+            ix[k * n + p] = jj;
+            w[k * n + p] = j <= j_hi ? (np_min(hi, ff[jj + 1]) - np_max(lo, ff[jj])) / d : 0.0;
+        }
+    }
+    result = PyLong_FromSsize_t(span);
+done:
+    PyMem_Free(lo_hi);
+    PyBuffer_Release(&faces);
+    PyBuffer_Release(&folded);
+    PyBuffer_Release(&y);
+    PyBuffer_Release(&index);
+    PyBuffer_Release(&weight);
+    return result;
+}
+
+/* project(index, weight, values, out): out (n_cells, m) = W.T @ values (n, m), W given by
+ * its entries index, weight (S, n); each sum over the grains in increasing order, slot by
+ * slot within a grain (the order of the bincount of ProjectionStencil.project). */
+static PyObject *project(PyObject *self, PyObject *args)
+{
+    Py_buffer index, weight, values, out;
+    Py_ssize_t n, m, n_cells;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*nnn", &index, &weight, &values, &out, &n, &m, &n_cells))
+        return NULL;
+    Py_ssize_t slots = n ? weight.len / 8 / n : 0;
+    if (check_size(&index, slots * n, sizeof(Py_ssize_t), "index") || check_size(&weight, slots * n, 8, "weight")
+            || check_size(&values, n * m, 8, "values") || check_size(&out, n_cells * m, 8, "out"))
+        goto done;
+    const Py_ssize_t *ix = index.buf;
+    const double *w = weight.buf, *v = values.buf;
+    double *o = out.buf;
+    for (Py_ssize_t q = 0; q < slots * n; q++) {
+        if (ix[q] < 0 || ix[q] >= n_cells) {
+            PyErr_SetString(PyExc_IndexError, "project: a cell index lies outside the cells");
+            goto done;
+        }
+    }
+    memset(o, 0, (size_t)(n_cells * m) * sizeof(double));
+    for (Py_ssize_t c = 0; c < m; c++)
+        for (Py_ssize_t p = 0; p < n; p++) {
+            double value = v[p * m + c];
+            for (Py_ssize_t s = 0; s < slots; s++)
+                o[ix[s * n + p] * m + c] += value * w[s * n + p];
+        }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&index);
+    PyBuffer_Release(&weight);
+    PyBuffer_Release(&values);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* gather(index, weight, fields, out): out (m, n) = W @ fields[c] for the m flattened cell
+ * fields (m, n_cells), added slot by slot from zero (ProjectionStencil.gather). */
+static PyObject *gather(PyObject *self, PyObject *args)
+{
+    Py_buffer index, weight, fields, out;
+    Py_ssize_t n, m;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*nn", &index, &weight, &fields, &out, &n, &m))
+        return NULL;
+    Py_ssize_t slots = n ? weight.len / 8 / n : 0, n_cells = m ? fields.len / 8 / m : 0;
+    if (check_size(&index, slots * n, sizeof(Py_ssize_t), "index") || check_size(&weight, slots * n, 8, "weight")
+            || check_size(&fields, m * n_cells, 8, "fields") || check_size(&out, m * n, 8, "out"))
+        goto done;
+    const Py_ssize_t *ix = index.buf;
+    const double *w = weight.buf, *f = fields.buf;
+    double *o = out.buf;
+    for (Py_ssize_t q = 0; q < slots * n; q++) {
+        if (ix[q] < 0 || ix[q] >= n_cells) {
+            PyErr_SetString(PyExc_IndexError, "gather: a cell index lies outside the cells");
+            goto done;
+        }
+    }
+    for (Py_ssize_t c = 0; c < m; c++) {
+        const double *field = f + c * n_cells;
+        for (Py_ssize_t p = 0; p < n; p++) {
+            double sum = 0.0;
+            for (Py_ssize_t s = 0; s < slots; s++)
+                sum += field[ix[s * n + p]] * w[s * n + p];
+            o[c * n + p] = sum;
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&index);
+    PyBuffer_Release(&weight);
+    PyBuffer_Release(&fields);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* C_D Re_p of the standard drag curve, Clift, Grace & Weber (1978) Table 5.2 (as
+ * drag.standard_drag_times_reynolds: the range of Re_p picks the formula; inf and NaN keep
+ * the first one's value) */
+static double standard_times_reynolds(double re)
+{
+    if (re < 0.01)
+        return 24.0 + 0.1875 * re;
+    double w = log10(re);
+    if (re < 20.0)
+        return 24.0 * (1.0 + 0.1315 * pow(re, 0.82 - 0.05 * w));
+    if (re < 260.0)
+        return 24.0 * (1.0 + 0.1935 * pow(re, 0.6305));
+    double s = 0.0;
+    if (re < 1500.0) {
+        s += 1.6435 * 1.0;
+        s += -1.1242 * w;
+        s += 0.1558 * (w * w);
+    } else if (re < 1.2e4) {
+        s += -2.4571 * 1.0;
+        s += 2.5558 * w;
+        s += -0.9295 * (w * w);
+        s += 0.1049 * pow(w, 3.0);
+    } else if (re < 4.4e4) {
+        s += -1.9181 * 1.0;
+        s += 0.6370 * w;
+        s += -0.0636 * (w * w);
+    } else if (re < INFINITY) {
+        s += -4.3390 * 1.0;
+        s += 1.5809 * w;
+        s += -0.1546 * (w * w);
+    } else {
+        return 24.0 + 0.1875 * re;
+    }
+    return re * pow(10.0, s);
+}
+
+/* drag_coefficient(u_rel, components, law, scale, d, cdinf, viscosity, voidage, out)
+ *
+ * beta = |F_D| / |u_r| of each grain [kg/s] for u_rel (n, components); law 0 "reference"
+ * (scale = pi/8 rho), 1 "standard" (scale = pi/8 rho nu), 2 "di_felice" (scale = pi/8 rho
+ * nu, voidage (n,) in (0, 1], else None). */
+static PyObject *drag_coefficient(PyObject *self, PyObject *args)
+{
+    Py_buffer u, out, alpha = {0};
+    Py_ssize_t components;
+    int law;
+    double scale, d, cdinf, nu;
+    PyObject *voidage;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*niddddOw*", &u, &components, &law, &scale, &d, &cdinf, &nu, &voidage, &out))
+        return NULL;
+    Py_ssize_t n = out.len / 8;
+    if (check_size(&u, n * components, 8, "u_rel"))
+        goto done;
+    if (law == 2) {
+        if (PyObject_GetBuffer(voidage, &alpha, PyBUF_SIMPLE) < 0)
+            goto done;
+        if (check_size(&alpha, n, 8, "voidage"))
+            goto done;
+    }
+    const double *ur = u.buf, *a = alpha.buf;
+    double *o = out.buf;
+    double scale_d = scale * d, cdinf_d = cdinf * d, stokes = 24.0 * nu;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *r = ur + p * components;
+        double sq = r[0] * r[0];
+        for (Py_ssize_t k = 1; k < components; k++)
+            sq += r[k] * r[k];
+        double speed = sqrt(sq);
+        if (law == 0) {
+            o[p] = scale_d * (cdinf_d * speed + stokes);
+        } else if (law == 1) {
+            o[p] = scale_d * standard_times_reynolds(speed * d / nu);
+        } else {
+            double ap = a[p];
+            if (!(ap > 0.0) || ap > 1.0) {
+                PyErr_SetString(PyExc_ValueError, "voidage must lie in (0, 1] at every grain");
+                goto done;
+            }
+            double re_s = ap * speed * d / nu;
+            double t = 1.5 - log10(re_s);
+            double chi = 3.7 - 0.65 * exp(-0.5 * (t * t));
+            o[p] = scale_d * pow(ap, 1.0 - chi) * (0.3969 * re_s + 6.048 * sqrt(re_s) + 23.04);
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&out);
+    if (alpha.obj != NULL)
+        PyBuffer_Release(&alpha);
+    return result;
+}
+
+/* fluctuations(ids, r_u, r_2, remaining, k, nu_t, dUdy, c_u, c_v, max_correlation, dt, u, v)
+ *
+ * dispersion.correlated_fluctuations of the held draws r_u[ids], r_2[ids] (per-id arrays) and
+ * the turbulence at the grains k, nu_t, dUdy (n,), into u and v (n,); then remaining[ids] -= dt
+ * (EddyDispersion.sample after its draws). ids: intp, unique, inside the per-id arrays. */
+static PyObject *fluctuations(PyObject *self, PyObject *args)
+{
+    Py_buffer ids, r_u, r_2, remaining, k, nu_t, dudy, u, v;
+    double c_u, c_v, max_correlation, dt;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*w*y*y*y*ddddw*w*", &ids, &r_u, &r_2, &remaining, &k, &nu_t, &dudy,
+                          &c_u, &c_v, &max_correlation, &dt, &u, &v))
+        return NULL;
+    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = r_u.len / 8;
+    if (check_size(&ids, n, sizeof(Py_ssize_t), "ids") || check_size(&r_2, size, 8, "r_2")
+            || check_size(&remaining, size, 8, "remaining") || check_size(&k, n, 8, "k")
+            || check_size(&nu_t, n, 8, "nu_t") || check_size(&dudy, n, 8, "dUdy") || check_size(&u, n, 8, "u")
+            || check_size(&v, n, 8, "v"))
+        goto done;
+    const Py_ssize_t *id = ids.buf;
+    const double *ru = r_u.buf, *r2 = r_2.buf, *kk = k.buf, *nu = nu_t.buf, *s = dudy.buf;
+    double *left = remaining.buf, *uo = u.buf, *vo = v.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (id[p] < 0 || id[p] >= size) {
+            PyErr_SetString(PyExc_IndexError, "fluctuations: an id lies outside the per-id arrays");
+            goto done;
+        }
+    }
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double root_k = sqrt(np_max(kk[p], 0.0));
+        double sigma_u = c_u * root_k, sigma_v = c_v * root_k;
+        double product = sigma_u * sigma_v, stress = nu[p] * s[p];
+        double gamma = product > 0.0 ? stress / product : 0.0;
+        gamma = np_min(np_max(gamma, 0.0), max_correlation);
+        double a = ru[id[p]], b = r2[id[p]];
+        double r_v = sqrt(1.0 - gamma * gamma) * b - gamma * a;
+        uo[p] = sigma_u * a;
+        vo[p] = sigma_v * r_v;
+    }
+    for (Py_ssize_t p = 0; p < n; p++)
+        left[id[p]] -= dt;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&ids);
+    PyBuffer_Release(&r_u);
+    PyBuffer_Release(&r_2);
+    PyBuffer_Release(&remaining);
+    PyBuffer_Release(&k);
+    PyBuffer_Release(&nu_t);
+    PyBuffer_Release(&dudy);
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&v);
+    return result;
+}
+
+/* non_drag_forces(ids, velocity, mass, drag, force, gravity, stored, seen, interval_index,
+ *                 interval, tolerance, out)
+ *
+ * coupler.grains.NonDragForces.estimate after its arrays have grown: the mean non-drag force
+ * of the last interval m (v - stored[id]) / dt - drag, or the weight m g for a grain not seen in
+ * interval interval_index - 1 or (force given, not None) free of contacts (|force - drag - m g|
+ * summed over x, y, z at most tolerance times |drag| + |m g| so summed), into out (n, 3); then
+ * stored[id] = v and seen[id] = interval_index. ids: intp, unique, inside stored and seen. */
+static PyObject *non_drag_forces(PyObject *self, PyObject *args)
+{
+    Py_buffer ids, velocity, mass, drag, force = {0}, gravity, stored, seen, out;
+    PyObject *force_object;
+    long long interval_index;
+    double interval, tolerance;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*Oy*w*w*Lddw*", &ids, &velocity, &mass, &drag, &force_object, &gravity,
+                          &stored, &seen, &interval_index, &interval, &tolerance, &out))
+        return NULL;
+    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = seen.len / 8;
+    if (force_object != Py_None) {
+        if (PyObject_GetBuffer(force_object, &force, PyBUF_SIMPLE) < 0)
+            goto done;
+        if (check_size(&force, 3 * n, 8, "force"))
+            goto done;
+    }
+    if (check_size(&velocity, 3 * n, 8, "velocity") || check_size(&mass, n, 8, "mass")
+            || check_size(&drag, 3 * n, 8, "drag") || check_size(&gravity, 3, 8, "gravity")
+            || check_size(&stored, 3 * size, 8, "stored") || check_size(&out, 3 * n, 8, "out"))
+        goto done;
+    const Py_ssize_t *id = ids.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (id[p] < 0 || id[p] >= size) {
+            PyErr_SetString(PyExc_IndexError, "non_drag_forces: an id lies outside the per-id arrays");
+            goto done;
+        }
+    }
+    const double *vel = velocity.buf, *m = mass.buf, *dr = drag.buf, *f = force.buf, *g = gravity.buf;
+    double *st = stored.buf, *o = out.buf;
+    long long *sn = seen.buf;
+    double inv_interval = 1.0 / interval;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *v = vel + 3 * p, *d = dr + 3 * p;
+        double *before = st + 3 * id[p], *other = o + 3 * p;
+        double m_over_dt = m[p] * inv_interval, weight[3];
+        int by_weight = sn[id[p]] != interval_index - 1;
+        for (int c = 0; c < 3; c++) {
+            other[c] = (v[c] - before[c]) * m_over_dt;
+            other[c] -= d[c];
+            weight[c] = m[p] * g[c];
+        }
+        if (f != NULL) {
+            const double *fp = f + 3 * p;
+            double rest = 0.0, scale_drag = 0.0, scale_weight = 0.0;
+            for (int c = 0; c < 3; c++) {
+                rest += fabs(fp[c] - d[c] - weight[c]);
+                scale_drag += fabs(d[c]);
+                scale_weight += fabs(weight[c]);
+            }
+            by_weight |= rest <= tolerance * (scale_drag + scale_weight);
+        }
+        if (by_weight)
+            for (int c = 0; c < 3; c++)
+                other[c] = weight[c];
+        for (int c = 0; c < 3; c++)
+            before[c] = v[c];
+        sn[id[p]] = interval_index;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&ids);
+    PyBuffer_Release(&velocity);
+    PyBuffer_Release(&mass);
+    PyBuffer_Release(&drag);
+    if (force.obj != NULL)
+        PyBuffer_Release(&force);
+    PyBuffer_Release(&gravity);
+    PyBuffer_Release(&stored);
+    PyBuffer_Release(&seen);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
+    {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
+    {"project", project, METH_VARARGS, "exchange.ProjectionStencil.project"},
+    {"gather", gather, METH_VARARGS, "exchange.ProjectionStencil.gather"},
+    {"drag_coefficient", drag_coefficient, METH_VARARGS, "drag.drag_coefficient"},
+    {"fluctuations", fluctuations, METH_VARARGS, "dispersion.EddyDispersion.sample after its draws"},
+    {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_native",
+    "Compiled loops of the exchange kernels (coupling.kernels.native).", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__native(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,272 @@
+"""The compiled loops of the exchange kernels against their numpy definitions
+(``coupling.kernels.native``, ``coupling/kernels/_native.c``).
+
+Each test runs a kernel twice in the same process on the same input, with the compiled
+loops and with numpy's (``native.enabled`` switched), and bounds the difference:
+
+- interpolation weights, projection entries, the projection and the gather use only +, -,
+  *, /, min and max in numpy's order: the results must be equal to the bit;
+- the log-law factor takes one log, whose C library and numpy versions may differ by an ulp:
+  2 ulp of the product;
+- the drag laws take log10, pow, exp and sqrt of sums whose order numpy's einsum chooses:
+  each differs by a few ulp, which the exponents of the laws (Re_p^(0.82 - 0.05 w), 10^poly,
+  alpha^(1 - chi), with w = log10 Re_p <= 5) carry into C_D Re_p multiplied by at most
+  ~ln(10) |w| |d poly/dw| + ... < 50: 1e-13 relative bounds it; a formula or a range of the
+  standard curve coded wrong differs by more than 1e-4.
+
+Where a C compiler and the Python headers are present, the install must have built the
+loops (``setup.py``): the test fails if they are missing there, and is skipped elsewhere.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfd.grid import Grid
+from coupling.config.case import Case
+from coupling.coupler.coupler import Coupler
+from coupling.engine.liggghts import Liggghts
+from coupling.kernels import drag, exchange, native
+
+BUILDABLE = bool(shutil.which((sysconfig.get_config_var("CC") or "cc").split()[0])) and \
+    Path(sysconfig.get_paths()["include"], "Python.h").exists()
+
+GRIDS = {
+    "uniform": Grid(length_x=0.1, nx=1, depth=0.04, ny=32),
+    "stretched": Grid(length_x=0.1, nx=1, depth=0.04, ny=40, stretching=1.05),
+    "erodible": Grid(length_x=0.1, nx=1, depth=0.05, ny=24, y_bottom=-0.01),
+}
+NAMES = ["U", "V", "k", "eps", "nu_t", "dUdy"]
+
+
+def compiled_module():
+    try:
+        from coupling.kernels import _native
+    except ImportError as error:
+        if BUILDABLE:
+            pytest.fail(f"a C compiler and the Python headers are here, but the compiled kernels are not built "
+                        f"({error}): reinstall (pip install -e .)")
+        pytest.skip("no C compiler or Python headers: bedload runs its numpy kernels")
+    return _native
+
+
+@pytest.fixture
+def both(monkeypatch):
+    """``both(f)``: f() with the compiled loops, then with numpy's."""
+    module = compiled_module()
+
+    def run(f):
+        monkeypatch.setattr(native, "_native", module)
+        monkeypatch.setattr(native, "enabled", True)
+        compiled = f()
+        monkeypatch.setattr(native, "enabled", False)
+        reference = f()
+        return compiled, reference
+
+    return run
+
+
+def grains(grid: Grid, n: int = 400, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Grains all over the column and beyond it, some exactly at faces and centres."""
+    rng = np.random.default_rng(seed)
+    y = rng.uniform(grid.y_bottom - 0.01, grid.depth + 0.01, n)
+    k = min(8, grid.ny)
+    y[:k] = grid.y_faces[:k]
+    y[10:10 + k] = grid.y_centres[:k]
+    y[20] = grid.y_faces[-1]
+    return rng.uniform(0.0, grid.length_x, n), y
+
+
+@pytest.mark.parametrize("name", GRIDS)
+def test_interpolation_equals_numpys(both, name):
+    grid = GRIDS[name]
+    x, y = grains(grid)
+    stack = np.random.default_rng(4).normal(size=(len(NAMES), grid.ny))
+    roughnesses = [None] if grid.y_bottom < 0 else [None, 0.001]
+    for roughness in roughnesses:
+        compiled, reference = both(lambda: exchange.interpolate_stack(grid, NAMES, stack, x, y,
+                                                                       log_law_roughness=roughness))
+        for key in NAMES:
+            if roughness is not None and key == "U":
+                np.testing.assert_array_max_ulp(compiled[key], reference[key], maxulp=2)
+            else:
+                assert np.array_equal(compiled[key], reference[key]), key
+
+
+@pytest.mark.parametrize("name", GRIDS)
+@pytest.mark.parametrize("diameter", [0.0005, 0.005, 0.02])
+def test_projection_stencil_projection_and_gather_equal_numpys(both, name, diameter):
+    grid = GRIDS[name]
+    x, y = grains(grid)
+    rng = np.random.default_rng(5)
+    values = rng.normal(size=(x.size, 5))
+    fields = rng.normal(size=(3, grid.ny))
+    (c_index, c_weight, _), (r_index, r_weight, _) = both(lambda: exchange._projection_entries(grid, x, y, diameter))
+    assert np.array_equal(c_index, r_index) and np.array_equal(c_weight, r_weight)
+    stencil = exchange.projection_stencil(grid, x, y, diameter)
+    compiled, reference = both(lambda: stencil.project(values))
+    assert np.array_equal(compiled, reference)
+    compiled, reference = both(lambda: stencil.gather(fields))
+    assert np.array_equal(compiled, reference)
+
+
+def test_projection_and_gather_of_a_two_dimensional_stencil_equal_numpys(both):
+    """The projection and gather loops do not depend on nx (the 2-D stencil's entries are
+    numpy's on both sides)."""
+    grid = Grid(length_x=0.1, nx=8, depth=0.04, ny=8)
+    x, y = grains(grid, n=100)
+    stencil = exchange.projection_stencil(grid, x, y, 0.012)
+    rng = np.random.default_rng(6)
+    values, fields = rng.normal(size=(100, 3)), rng.normal(size=(2, 64))
+    for f in (lambda: stencil.project(values), lambda: stencil.gather(fields)):
+        compiled, reference = both(f)
+        assert np.array_equal(compiled, reference)
+
+
+@pytest.mark.parametrize("law", ["reference", "standard", "di_felice"])
+@pytest.mark.parametrize("components", [2, 3])
+def test_drag_coefficients_equal_numpys(both, law, components):
+    """Relative speeds from 1e-9 to 20 m/s (Re_p from 0 to 1e5 for a 5 mm grain in water: every
+    range of the standard curve) and voidages from 0.35 to 1."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    u_rel = rng.normal(size=(n, components)) * np.logspace(-9, 1.3, n)[:, None]
+    u_rel[0] = 0.0
+    voidage = rng.uniform(0.35, 1.0, n)
+    compiled, reference = both(lambda: drag.drag_coefficient(u_rel, 0.005, 1000.0, 1.0e-6, law, voidage))
+    assert np.all(np.isfinite(compiled))
+    assert np.max(np.abs(compiled - reference) / reference) <= 1e-13
+
+
+def test_drag_coefficient_refuses_a_bad_voidage_as_numpy_does(both):
+    u_rel = np.ones((3, 3))
+    for voidage in (np.array([0.5, 0.0, 1.0]), np.array([0.5, 1.2, 1.0])):
+        with pytest.raises(ValueError, match="voidage must lie in"):
+            both(lambda: drag.drag_coefficient(u_rel, 0.005, 1000.0, 1e-6, "di_felice", voidage))
+
+
+def test_the_compiled_loops_are_in_use_where_they_can_be_built():
+    """The coupled tests and runs of this environment use the compiled loops (unless told not to)."""
+    compiled_module()
+    if os.environ.get(native.ENVIRONMENT, "auto") in ("auto", "compiled"):
+        assert native.enabled and native.kernels() == "compiled"
+
+
+@pytest.mark.parametrize("choice, expected", [("numpy", "numpy"), ("auto", None), ("NumPy ", "numpy")])
+def test_the_environment_chooses_the_loops(choice, expected):
+    env = {**os.environ, native.ENVIRONMENT: choice}
+    result = subprocess.run([sys.executable, "-c", "from coupling.kernels import native; print(native.kernels())"],
+                            env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == (expected or ("compiled" if BUILDABLE else "numpy"))
+
+
+@pytest.mark.parametrize("choice", ["fast", "compiled"])
+def test_loops_that_cannot_be_had_are_one_line_and_exit_2(choice, tmp_path):
+    """A value not allowed, or the compiled loops asked for where they are not (simulated by a
+    directory ahead on the path whose ``coupling.kernels._native`` fails to import)."""
+    env = {**os.environ, native.ENVIRONMENT: choice}
+    if choice == "compiled":
+        root = Path(__file__).resolve().parents[1]
+        # an import hook that refuses the compiled module, as if it had not been built
+        (tmp_path / "sitecustomize.py").write_text(
+            "import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'coupling.kernels._native':\n            raise ImportError('not built here')\n"
+            "sys.meta_path.insert(0, Block())\n")
+        env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), str(root), env.get("PYTHONPATH", "")])
+    result = subprocess.run([sys.executable, "-m", "coupling", "cases"], env=env, capture_output=True, text=True)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bedload: error: BEDLOAD_KERNELS"), result.stderr
+    if choice == "fast":
+        assert "'fast' is not allowed: must be one of auto, numpy, compiled" in lines[0]
+    else:
+        assert "the compiled kernels are not built" in lines[0]
+
+
+def test_a_coupled_interval_is_the_same_with_either_loops(tmp_path, monkeypatch):
+    """The default case (two-way k-epsilon, sheltered grains, the standard drag law) for three
+    intervals with each set of loops: the drag written to LIGGGHTS and the fluid velocity agree
+    to 1e-12 relative (the drag coefficients' 1e-13 of above, through the fluid's linear
+    solve and three intervals of the grains' own motion)."""
+    module = compiled_module()
+    from coupling.tools.common import resolve_case
+    case = resolve_case(None).replace(run={"overlap": False})
+    results = []
+    for enabled in (True, False):
+        monkeypatch.setattr(native, "_native", module)
+        monkeypatch.setattr(native, "enabled", enabled)
+        with Liggghts(tmp_path / f"log.{enabled}") as lmp, Coupler(case, lmp) as coupler:
+            coupler.add_grains(60)
+            for _ in range(3):
+                coupler.step()
+            order = np.argsort(coupler.sample.ids)
+            results.append((coupler.sample.ids[order], coupler.sample.drag[order], coupler.flow.state.U.copy()))
+    (ids_c, drag_c, U_c), (ids_n, drag_n, U_n) = results
+    assert np.array_equal(ids_c, ids_n)
+    scale = np.max(np.abs(drag_n))
+    assert scale > 0.0
+    assert np.max(np.abs(drag_c - drag_n)) <= 1e-12 * scale
+    assert np.max(np.abs(U_c - U_n)) <= 1e-12 * np.max(np.abs(U_n))
+
+
+def test_eddy_fluctuations_equal_numpys(both):
+    """Two eddy-dispersion streams of one seed, over 50 intervals in which eddies expire and
+    grains come and go: the same draws, fluctuations and lifetimes to the bit (the loop is
+    arithmetic and sqrt only)."""
+    from coupling.config.settings import DispersionConfig
+    from coupling.kernels.dispersion import EddyDispersion
+
+    rng = np.random.default_rng(8)
+    steps = []
+    for _ in range(50):
+        ids = np.sort(rng.choice(np.arange(1, 400), 150, replace=False)).astype(np.int32)
+        k, eps = rng.uniform(0.0, 1e-2, 150), rng.uniform(1e-3, 1.0, 150)
+        k[:3] = 0.0  # no turbulence: no correlation
+        steps.append((ids, k, eps, rng.uniform(0.0, 1e-4, 150), rng.uniform(-5.0, 50.0, 150)))
+
+    def run():
+        dispersion = EddyDispersion(5, DispersionConfig())
+        out = [np.concatenate(dispersion.sample(*step, 1e-3)) for step in steps]
+        state = dispersion.state_dict()
+        return np.array(out), state
+
+    (compiled, state_c), (reference, state_n) = both(run)
+    assert np.array_equal(compiled, reference)
+    for key in ("ids", "r_u", "r_2", "remaining_lifetime"):
+        assert np.array_equal(state_c[key], state_n[key]), key
+
+
+def test_non_drag_force_estimates_equal_numpys(both):
+    """``NonDragForces.estimate`` over 20 intervals of grains that come and go, some free of
+    contacts (the engine's force their drag plus their weight, to round-off) and some not, with
+    and without the engine's force: the same forces and the same stored state, to the bit."""
+    from coupling.coupler.grains import NonDragForces
+
+    rng = np.random.default_rng(9)
+    gravity = np.array([0.29, -9.8, 0.0])
+    steps = []
+    for interval in range(20):
+        ids = np.sort(rng.choice(np.arange(1, 300), 120, replace=False)).astype(np.int32)
+        mass = rng.uniform(1e-4, 2e-4, 120)
+        velocity, drag = rng.normal(size=(120, 3)), rng.normal(size=(120, 3)) * 1e-3
+        force = drag + mass[:, None] * gravity
+        force[::3] += rng.normal(size=(40, 3)) * 1e-3  # a contact acts on every third grain
+        steps.append((ids, velocity, mass, drag, interval, 1e-3, None if interval % 5 == 0 else force))
+
+    def run():
+        estimate = NonDragForces(gravity)
+        out = np.array([estimate.estimate(*step) for step in steps])
+        return out, estimate.velocity.copy(), estimate.seen.copy()
+
+    (compiled, v_c, seen_c), (reference, v_n, seen_n) = both(run)
+    assert np.array_equal(compiled, reference)
+    assert np.array_equal(v_c, v_n) and np.array_equal(seen_c, seen_n)
