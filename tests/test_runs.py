@@ -25,15 +25,22 @@ def bedload(*args, timeout=900):
                           cwd=ROOT, timeout=timeout)
 
 
-#: measured phase of the S1 saltation run [s] (after a spin-up of 10 s or more): the steady
-#: budget is judged over it, and the flow still adjusts to the controller's last change of
-#: the grain count over the first 2 s (S1, seed 1: steady closure -1.5 % over 10-12 s), so
-#: it must be long against that
-S1_MEASURED = 8.0
+#: measured phase of the S1 saltation run [s] (after its spin-up of 10 s): the steady budget
+#: is judged over it, and the flow still adjusts to the controller's last change of the grain
+#: count over the first seconds, so it must be long against that. Measured (seed 1, E = 1 GPa,
+#: from the profiles of an 8 s phase): the steady closure is +0.50 % over 10-12 s, +0.38 % over
+#: 10-14 s and +0.17 % over 10-18 s; the sampling error of the closure (sqrt(2) sigma_M / T,
+#: tests/test_erodible_two_way.py) is 0.19 % over 4 s, so the 1 % bound lies above its two-sided
+#: 99 % point (0.48 %) and above the measured closure by 2.6 times
+S1_MEASURED = 4.0
 #: measured phase of the S1 collision run [s]: what it checks beyond the saltation run is the
-#: capacity verdict, q_s short of the target by more than the tolerance (measured 0.48 of
-#: the target, README), which a 2 s mean of 140 grains resolves to a few per cent
+#: spin-up's verdict for the collision model (since E = 1 GPa the supply is met, capacity 1.23
+#: times it, README), which a 2 s mean of 110 grains resolves to a few per cent
 S1_COLLISION_MEASURED = 2.0
+#: the S1 collision run's least spin-up [s], shortened from the case's 10 s: the controller's
+#: verdict and grain count are those of the whole case (seed 1: converged at 3 s with 113
+#: grains, q_s 0.996 of the target; with the case's 10 s, 113 grains)
+S1_COLLISION_MIN_SPINUP = 3.0
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +103,7 @@ def test_default_run_then_report(default_run, tmp_path):
 
 
 def check_S1_summary(s: dict, model: str, measured: float, steady: bool) -> None:
-    """Case S1 (10 s or more of spin-up, then ``measured`` s). Over the measured phase the
+    """Case S1 (its spin-up, then ``measured`` s). Over the measured phase the
     x-momentum budget of the fluid column -- body force g sin(theta) h, bed shear, integrated
     particle force as the fluid equation applied it (DESIGN 3) -- with the tendency term
     included closes to 1e-3 (the discrete equations conserve momentum), and, if ``steady``,
