@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coupling.kernels import native
+
 ROOT = Path(__file__).resolve().parents[1]
 
 REQUIRED = ("dem_grain_steps_per_s", "coupled_over_dem", "time_split", "ranks_speedup", "scaling",
@@ -33,6 +35,7 @@ def test_quick_bench_prints_the_figures_as_json():
     for key in REQUIRED:
         assert key in result, key
     assert result["quick"] is True
+    assert result["kernels"] == native.kernels()  # the loops the bench's workers ran
     assert set(result["time_split"]) >= {"dem", "exchange", "fluid", "statistics", "output"}
     assert sum(result["time_split"].values()) == pytest.approx(1.0, abs=1e-6)
     assert len(result["scaling"]) >= 2

@@ -16,6 +16,7 @@ import pytest
 
 from coupling.config.case import Case, load_case
 from coupling.driver.run import Run
+from coupling.kernels import native
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,11 +78,13 @@ def test_default_run_then_report(default_run, tmp_path):
     assert summary["bed_level_offset"] == pytest.approx(0.25, abs=1e-9)
     assert 0.25 <= summary["zero_plane_offset"] <= 0.35
     assert summary["roughness"] == 0.005
+    assert summary["kernels"] == native.kernels()  # the loops the run used (this environment's)
     assert json.loads((out / "summary.json").read_text()) == summary
     for name in ("run.h5", "run.log", "liggghts.log", "journal.in"):
         assert (out / name).is_file()
     with h5py.File(out / "run.h5", "r") as h5:
         case = json.loads(h5.attrs["case"])
+        assert h5.attrs["kernels"] == summary["kernels"]
         assert case == Case().replace(**{k: v for k, v in case.items() if k != "name"}).to_dict() | {
             "name": "default"}
         assert h5["profiles/U"].shape[1] == case["grid"]["ny"]

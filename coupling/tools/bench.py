@@ -550,6 +550,7 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
     result = {
         "case": main["case"],
         "quick": quick,
+        "kernels": main["kernels"],
         "grains": main["grains"],
         "mobile_grains": main["mobile_grains"],
         "dem_grain_steps_per_s": main["dem_grain_steps_per_s"],
