@@ -174,17 +174,21 @@ class RunConfig:
     seed : int
         Seed of every random choice (bed packing, grain placement, fluctuations).
     overlap : bool
-        Serial runs: while LIGGGHTS advances an interval, a worker thread projects the
-        sources and advances the fluid, which depend only on the state at the start of
-        the interval (DESIGN 5, steps 5-6). The results are identical either way; with
-        it the fluid step costs no wall time as long as it is shorter than the DEM
-        interval, at the price of a second core in use part of the time. Runs on
-        several MPI ranks never overlap (every core runs a rank).
+        Serial runs: while LIGGGHTS advances an interval, a worker thread does what of it
+        the grains of the interval do not see (k and eps of the fluid step, the budget,
+        the statistics: ``coupling.coupler.overlap``). The results are identical either
+        way. Off by default: on this project's 2-core machine LIGGGHTS ran 10-22 % slower
+        beside the worker thread, more than the worker's work costs when done after it
+        (2026-12-21, alternating runs of ``coupling.tools.bench.measure``: coupled/DEM
+        1.306 overlapped against 1.254 sequential at the default case, medians of 3 pairs;
+        1.17-1.18 against 1.11-1.15 at the two-way erodible point, 2 pairs; README
+        "Speed"). Turn it on where a second core is free and does not slow the first.
+        Runs on several MPI ranks never overlap (every core runs a rank).
     """
 
     sim_time: float = 2.0
     seed: int = 1
-    overlap: bool = True
+    overlap: bool = False
 
     def __post_init__(self) -> None:
         check_types(self, "run")

@@ -27,11 +27,12 @@ blocks, so that a hiccup of this virtual machine during one block does not decid
 the ratio of the totals and every block's ratio are given beside it), the cost per
 grain-step (the median block), and the split of the coupled wall
 time between DEM, exchange, fluid, statistics and output (``Coupler.timings`` and timers
-around the statistics and output calls). With ``run.overlap`` (the default for serial
-runs) a worker thread does what the grains of the interval do not see while LIGGGHTS runs:
+around the statistics and output calls). With ``run.overlap`` (serial runs; off by
+default) a worker thread does what the grains of the interval do not see while LIGGGHTS runs:
 in two-way runs k and eps of the fluid step, the particle turbulence source, the budget and
 the exchange record, then the statistics of the interval's sample
-(``Coupler.add_interval_hook``); that work costs no wall time and is reported apart, as
+(``Coupler.add_interval_hook``); that work is reported apart (on this machine it slows
+LIGGGHTS beside it: README "Speed"), as
 ``concurrent_s``; the split counts only the calling thread (the DEM included), and
 ``other`` holds what it waited for the worker beyond the DEM.
 
