@@ -131,3 +131,15 @@ def test_small_points_run_the_work_of_ten_thousand_grains():
     for n, expected in ((1_000, 1.2), (2_500, 0.48), (10_000, 0.12), (50_000, 0.12)):
         assert point_time(FULL, n) == pytest.approx(expected, rel=1e-12), n
     assert point_time(QUICK, 300) == 0.01
+
+
+def test_a_worker_spec_can_set_the_overlap():
+    """``overlap`` in a worker's spec sets run.overlap (to measure a point both ways); without
+    it the case's own setting (off by default) holds."""
+    from coupling.tools.bench import _case_from_spec
+
+    assert _case_from_spec({"kind": "quick"}).run.overlap is False
+    assert _case_from_spec({"kind": "quick", "overlap": True}).run.overlap is True
+    assert _case_from_spec({"kind": "quick", "overlap": False}).run.overlap is False
+    with pytest.raises(ValueError, match="overlap = 'yes' is not allowed"):
+        _case_from_spec({"kind": "quick", "overlap": "yes"})

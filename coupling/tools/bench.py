@@ -400,6 +400,17 @@ def peak_memory_mib() -> float:
 
 # -- workers (separate processes) -----------------------------------------------------------
 def _case_from_spec(spec: dict):
+    """The case of a worker's spec; its optional key ``overlap`` (true or false) sets
+    ``run.overlap`` (to measure the run both ways)."""
+    case = _spec_case(spec)
+    if "overlap" in spec:
+        if not isinstance(spec["overlap"], bool):
+            raise ValueError(f"bench spec overlap = {spec['overlap']!r} is not allowed: must be true or false")
+        case = case.replace(run={"overlap": spec["overlap"]})
+    return case
+
+
+def _spec_case(spec: dict):
     if spec["kind"] == "erodible":
         return erodible_case(int(spec["grains"]), float(spec["settle_time"]))
     if spec["kind"] == "two_way_erodible":
