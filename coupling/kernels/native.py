@@ -7,10 +7,13 @@ per kernel); ``_native.c`` holds the same loops compiled, each with the same flo
 operations in the same order (``_native.c`` says where the C library's log, exp and pow may
 differ from numpy's in the last bit). The kernels call them where they apply: the
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
-stencil's projection and gather, and the drag coefficients of one grain diameter.
+stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
+fluctuations (``dispersion.EddyDispersion.sample``, after its draws) and the non-drag force
+estimate (``coupling.coupler.grains.NonDragForces.estimate``).
 
 The extension is built by ``pip install`` when a C compiler and the Python headers are there
-(``setup.py``, optional); without it every kernel runs its numpy loop, with the same results.
+(``setup.py``, optional); without it every kernel runs its numpy loop, with the same results
+to round-off (``tests/test_kernels_native.py`` states the bounds).
 The environment variable ``BEDLOAD_KERNELS`` chooses: ``auto`` (default: compiled when built),
 ``numpy`` (always numpy), ``compiled`` (compiled, and an error when it is not built). Another
 value, or ``compiled`` without the build, leaves the numpy loops in place and sets ``problem``:
