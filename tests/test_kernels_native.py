@@ -270,3 +270,22 @@ def test_non_drag_force_estimates_equal_numpys(both):
     (compiled, v_c, seen_c), (reference, v_n, seen_n) = both(run)
     assert np.array_equal(compiled, reference)
     assert np.array_equal(v_c, v_n) and np.array_equal(seen_c, seen_n)
+
+
+def test_the_compiled_loops_refuse_what_they_do_not_know():
+    """An unknown drag law code is a ValueError (not a read of a missing voidage), and a gather
+    of no fields gives no rows, as numpy's does."""
+    module = compiled_module()
+    with pytest.raises(ValueError, match="unknown law code 3"):
+        module.drag_coefficient(np.ones((2, 3)), 3, 3, 1.0, 0.005, 0.4, 1e-6, None, np.empty(2))
+    grid = GRIDS["uniform"]
+    stencil = exchange.projection_stencil(grid, np.array([0.01, 0.02]), np.array([0.01, 0.02]), 0.005)
+    assert native.gather(stencil.index, stencil.weight, np.zeros((0, grid.ny))).shape == (0, 2)
+
+
+def test_the_doctor_reports_loops_that_cannot_be_had_instead_of_refusing():
+    env = {**os.environ, native.ENVIRONMENT: "fast"}
+    result = subprocess.run([sys.executable, "-m", "coupling", "doctor"], env=env, capture_output=True, text=True,
+                            timeout=120)
+    line = [ln for ln in result.stdout.splitlines() if ln.startswith("kernels")]
+    assert line and "BEDLOAD_KERNELS = 'fast' is not allowed" in line[0], result.stdout + result.stderr

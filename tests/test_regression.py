@@ -2,17 +2,18 @@
 
 Each case runs through ``coupling.driver.run.Run`` on the real LIGGGHTS with the saltation
 model, shortened to a 1 s spin-up (controller on, ``supply.min_spinup = 0``) and 2 s of
-measured phase, seed 1. Its summary numbers must agree with ``tests/reference/<case>.json``
-within a bound taken from the measured seed-to-seed spread.
+measured phase, seed 1. Its summary numbers must agree with the mean of the reference runs in
+``tests/reference/<case>.json`` within a bound taken from the measured seed-to-seed spread.
 
 The bound. The same code gives the same numbers bit for bit (fixed seed), so any change of
 the numbers comes from a change of the code. A change that only reorders floating-point
 work moves the chaotic grain trajectories onto another realisation of the same statistics:
 it changes the numbers by about the seed-to-seed spread, and must pass. A change of the
 physics that moves a number by more than that must fail. With the spread s measured from
-n = 8 seeds, a new single run falls within t s sqrt(1 + 1/n) of the seed-1 value of the
-reference with probability 1 - a (prediction interval, t the two-sided 1 - a point of
-Student's t with n - 1 = 7 degrees of freedom). The suite makes 14 such comparisons (2 cases,
+n = 8 seeds, a new single run falls within t s sqrt(1 + 1/n) of the mean of those n runs
+with probability 1 - a (prediction interval, t the two-sided 1 - a point of Student's t with
+n - 1 = 7 degrees of freedom). (Against the seed-1 value alone, itself one run, the
+difference of two runs would need t s sqrt(2); the comparison is with the mean.) The suite makes 14 such comparisons (2 cases,
 7 numbers), so a is set for the family: 1 - a = 0.95^(1/14) (Sidak), and a change that only
 reorders floating-point work passes all 14 with 95 % probability: t = 4.280, bound = 4.280 *
 sqrt(1.125) * s = 4.539 s. (Until 2026-12-21 each comparison had its own 95 % from 4 seeds,
@@ -90,10 +91,10 @@ def regenerate(name: str, tmp_path: Path) -> dict:
                            "mean": float(values.mean()), "spread": spread, "bound": BOUND_FACTOR * spread}
     reference = {
         "case": name, "model": "saltation", "shortened": SHORTENED, "test_seed": TEST_SEED, "seeds": list(SEEDS),
-        "bound_rule": f"bound = t(0.5 + {LEVEL:.6f}/2, {len(SEEDS) - 1} dof) sqrt(1 + 1/{len(SEEDS)}) spread = "
-                      f"{BOUND_FACTOR:.4f} x spread, spread = sample standard deviation (ddof = 1) of the "
-                      f"{len(SEEDS)} seeds: the prediction interval of one new run at the level that gives the "
-                      f"suite's {COMPARISONS} comparisons 95 % together (Sidak)",
+        "bound_rule": f"|run - mean| <= bound = t(0.5 + {LEVEL:.6f}/2, {len(SEEDS) - 1} dof) sqrt(1 + "
+                      f"1/{len(SEEDS)}) spread = {BOUND_FACTOR:.4f} x spread, mean and spread = sample mean and "
+                      f"standard deviation (ddof = 1) of the {len(SEEDS)} seeds: the prediction interval of one "
+                      f"new run at the level that gives the suite's {COMPARISONS} comparisons 95 % together (Sidak)",
         "commit": _commit(), "regenerate": REGENERATE, "quantities": quantities,
     }
     REFERENCE_DIR.mkdir(exist_ok=True)
@@ -105,10 +106,11 @@ def compare(numbers: dict, reference: dict) -> list[str]:
     """The numbers outside their bound, one line each (empty: all within)."""
     bad = []
     for key, ref in reference["quantities"].items():
-        diff = numbers[key] - ref["reference"]
+        diff = numbers[key] - ref["mean"]
         if not abs(diff) <= ref["bound"]:
-            bad.append(f"{key} = {numbers[key]:.6g}, reference {ref['reference']:.6g}: differs by {diff:+.3g}, "
-                       f"bound {ref['bound']:.3g} (seed-to-seed spread {ref['spread']:.3g})")
+            bad.append(f"{key} = {numbers[key]:.6g}, reference mean {ref['mean']:.6g} of {len(ref['per_seed'])} "
+                       f"seeds: differs by {diff:+.3g}, bound {ref['bound']:.3g} (seed-to-seed spread "
+                       f"{ref['spread']:.3g})")
     return bad
 
 

@@ -17,8 +17,9 @@
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
  * -ffp-contract=off, setup.py); log, log10, exp and pow are the C library's, which may
- * differ from numpy's own vectorised ones in the last bit (tests/test_kernels_native.py
- * states the bound).
+ * differ from numpy's own vectorised ones in the last bit, and the drag's |u_r|^2 is summed
+ * x, y, z in turn where numpy's einsum sums x + z first, then y (a last-bit difference too;
+ * tests/test_kernels_native.py states the bounds).
  *
  * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
  * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
@@ -134,7 +135,11 @@ static PyObject *stencil_rows(PyObject *self, PyObject *args)
         return NULL;
     Py_ssize_t nf = faces.len / 8, ny = nf - 1, n = y.len / 8;
     Py_ssize_t capacity = n ? weight.len / 8 / n : 0;
-    if (ny < 1 || check_size(&folded, nf, 8, "folded") || check_size(&index, capacity * n, sizeof(Py_ssize_t), "index")
+    if (ny < 1) {
+        PyErr_SetString(PyExc_ValueError, "stencil_rows: no cell (fewer than two faces)");
+        goto done;
+    }
+    if (check_size(&folded, nf, 8, "folded") || check_size(&index, capacity * n, sizeof(Py_ssize_t), "index")
             || check_size(&weight, capacity * n, 8, "weight"))
         goto done;
     const double *fa = faces.buf, *ff = folded.buf, *yp = y.buf;
@@ -238,7 +243,7 @@ static PyObject *gather(PyObject *self, PyObject *args)
     const Py_ssize_t *ix = index.buf;
     const double *w = weight.buf, *f = fields.buf;
     double *o = out.buf;
-    for (Py_ssize_t q = 0; q < slots * n; q++) {
+    for (Py_ssize_t q = 0; m > 0 && q < slots * n; q++) {  /* no field: nothing is read */
         if (ix[q] < 0 || ix[q] >= n_cells) {
             PyErr_SetString(PyExc_IndexError, "gather: a cell index lies outside the cells");
             goto done;
@@ -315,6 +320,10 @@ static PyObject *drag_coefficient(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*niddddOw*", &u, &components, &law, &scale, &d, &cdinf, &nu, &voidage, &out))
         return NULL;
     Py_ssize_t n = out.len / 8;
+    if (law < 0 || law > 2) {
+        PyErr_Format(PyExc_ValueError, "drag_coefficient: unknown law code %d (0, 1 or 2)", law);
+        goto done;
+    }
     if (check_size(&u, n * components, 8, "u_rel"))
         goto done;
     if (law == 2) {

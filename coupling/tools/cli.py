@@ -777,7 +777,8 @@ def main(argv: list[str] | None = None) -> int:
                     else contextlib.nullcontext())
     try:
         try:
-            native.check()  # BEDLOAD_KERNELS names loops that can be had
+            if args.func is not cmd_doctor:  # the doctor reports it instead
+                native.check()  # BEDLOAD_KERNELS names loops that can be had
         except ValueError as exc:
             raise UserError(str(exc)) from None
         with unrestricted:

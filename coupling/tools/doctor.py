@@ -45,7 +45,8 @@ def mpi_env() -> dict:
 def diagnose() -> dict:
     """Collect the facts; ``usable`` is False when bedload cannot run here."""
     report: dict = {"python": sys.version.split()[0], "liggghts": {}, "mpi": {}, "packages": {},
-                    "kernels": native.description}
+                    "kernels": native.description if native.problem is None
+                    else f"{native.description}: {native.problem}"}
     root = str(Path(__file__).resolve().parents[1])
     try:
         path = find_library()
