@@ -325,8 +325,10 @@ def log_law_factor(grid: Grid, y, roughness: float) -> np.ndarray:
     return np.minimum(factor, 1.0, out=factor)
 
 
+@lru_cache(maxsize=16)
 def _log_law_constants(grid: Grid, roughness: float) -> tuple[float, float, float]:
-    """y_0 = k_s/30, 1/y_0 and 1/ln(y_1/y_0) of `log_law_factor`, checked."""
+    """y_0 = k_s/30, 1/y_0 and 1/ln(y_1/y_0) of `log_law_factor`, checked (cached: grids are
+    immutable, and the coupler asks for the same ones every interval; a refusal is not cached)."""
     if not roughness > 0.0:
         raise ValueError(f"roughness k_s = {roughness!r} is not allowed: must be > 0 m")
     y1 = float(grid.y_centres[0])
