@@ -33,6 +33,7 @@ from cfd.config import KEpsilonConstants
 SMOOTH_WALL_E = 9.0
 SUBLAYER_Y_PLUS = 11.06
 SURFACE_LENGTH_FRACTION = 0.07
+SMOOTH_WALL_ITERATIONS = 12  # fixed-point iterations of the smooth-wall log law
 
 
 def rough_wall_shear_velocity(U1: np.ndarray, y1: float, roughness: float, kappa: float) -> np.ndarray:
@@ -53,7 +54,7 @@ def rough_wall_shear_velocity(U1: np.ndarray, y1: float, roughness: float, kappa
 
 
 def smooth_wall_shear_velocity(U1: np.ndarray, y1: float, viscosity: float, kappa: float,
-                               iterations: int = 12) -> np.ndarray:
+                               iterations: int = SMOOTH_WALL_ITERATIONS) -> np.ndarray:
     """Signed shear velocity of the smooth-wall function (sublayer or log law) [m/s].
 
     Solves U_1 = (u*/kappa) ln(E u* y_1/nu) by fixed-point iteration, starting

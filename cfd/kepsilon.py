@@ -116,7 +116,7 @@ def shear_production(grid: Grid, U: np.ndarray, V: np.ndarray, nu_t: np.ndarray,
 def concentration_gradient(grid: Grid, C: np.ndarray) -> np.ndarray:
     """dC/dy at the cell centres [1/m]: second order inside (the three-point formula of
     ``numpy.gradient`` on uneven spacing), first-order one-sided at the ends."""
-    below, centre, above, h = _gradient_coefficients(grid)
+    below, centre, above, h = concentration_gradient_coefficients(grid)
     out = np.empty_like(C, dtype=float)
     out[1:-1] = below * C[:-2] + centre * C[1:-1] + above * C[2:]
     out[0] = (C[1] - C[0]) / h[0]
@@ -125,7 +125,9 @@ def concentration_gradient(grid: Grid, C: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def _gradient_coefficients(grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def concentration_gradient_coefficients(grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The weights (below, centre, above) of :func:`concentration_gradient` inside and the
+    centre spacings h of its ends (cached per grid)."""
     h = np.diff(grid.y_centres)
     h1, h2 = h[:-1, None], h[1:, None]
     return -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2)), h

@@ -75,10 +75,11 @@ import math
 
 import numpy as np
 
-from cfd import boundary
+from cfd import boundary, native
 from cfd.config import BedCondition, FlowConfig
 from cfd.grid import Grid
-from cfd.kepsilon import EPS_FLOOR, K_FLOOR, buoyant_production, eddy_viscosity, shear_production, turbulence_source_split
+from cfd.kepsilon import (EPS_FLOOR, K_FLOOR, buoyant_production, concentration_gradient_coefficients, eddy_viscosity,
+                          shear_production, turbulence_source_split)
 from cfd.linalg import PoissonSolver, solve_tridiagonal
 from cfd.operators import (centre_spacing, divergence, inverse_square_cell_mean_ratio,
                            log_mean_interior_y_faces, power_law_gradient_weight, shift_x, to_interior_y_faces, to_x_faces,
@@ -181,6 +182,7 @@ class FlowModel:
         self._two_d = grid.nx > 1
         self._poisson = PoissonSolver(grid) if self._two_d else None
         self._in_progress: StepInProgress | None = None
+        self._native_constants: tuple[np.ndarray, np.ndarray] | None = None  # of the compiled 1DV step
         # of the current state (the same numbers whoever asks: computed once per state)
         self._state_nu_t: tuple[FlowState, np.ndarray] | None = None
         self._state_u_star: tuple[FlowState, np.ndarray] | None = None
@@ -395,6 +397,9 @@ class FlowModel:
         nu = cfg.viscosity
 
         # 3. turbulence: alpha dk/dt = d/dy(alpha D dk/dy) + alpha (P_k + G - eps) + S_k (and eps alike)
+        if native.enabled and not self._two_d:  # the same loop compiled (`cfd.native`)
+            k_new, eps_new, u_star = self._compiled_turbulence(dt, C, S_k, nu_t, fraction, U_new)
+            return self._install_step(U_new, V_new, k_new, eps_new, P_new, dt, u_star, exchange)
         u_star = self.wall_shear_velocity(U_new[0])
         P_k = shear_production(grid, U_new, V_new, nu_t, nu, u_star * np.abs(u_star))
         G = buoyant_production(grid, C, nu_t, cfg)
@@ -415,12 +420,59 @@ class FlowModel:
                                     fraction=fraction)
         k_new = np.maximum(k_new, K_FLOOR)
         eps_new = np.maximum(eps_new, np.maximum(EPS_FLOOR, c.C_mu**0.75 * k_new**1.5 / self._length_max))
+        return self._install_step(U_new, V_new, k_new, eps_new, P_new, dt, u_star, exchange)
 
-        self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=s.time + dt)
+    def _install_step(self, U_new, V_new, k_new, eps_new, P_new, dt: float, u_star: np.ndarray,
+                      exchange: AppliedExchange) -> FlowState:
+        """Make the fields of a completed step the new state."""
+        self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=self._state.time + dt)
         self._state_u_star = (self._state, u_star)  # of U_new[0], the new state's U[0]
         self.applied_exchange = exchange
         self._in_progress = None
         return self._state
+
+    def _compiled_turbulence(self, dt: float, C: np.ndarray, S_k: np.ndarray, nu_t: np.ndarray,
+                             fraction: np.ndarray, U_new: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 3 of a 1DV step by ``cfd._native.complete_1dv``: k, eps and the wall
+        function's u* of ``U_new[0]``, as the numpy code of :meth:`_complete_step` gives them."""
+        if self._native_constants is None:
+            self._native_constants = self._compiled_constants()
+        geometry, parameters = self._native_constants
+        parameters[0] = dt  # PARAMETERS[0]
+        s = self._state
+        k_new, eps_new, u_star, info = native.complete_1dv(geometry, parameters, s.k, s.eps, U_new, nu_t, C, S_k,
+                                                           fraction)
+        if info:  # system 1 (k) or 2 (eps) times ny, plus dgtsv's info
+            system, row = divmod(info - 1, self.grid.ny)
+            raise np.linalg.LinAlgError(f"tridiagonal system of the {('k', 'eps')[system - 1]} step is singular "
+                                        f"(dgtsv info {row + 1})")
+        return k_new, eps_new, np.array([u_star])
+
+    def _compiled_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """The grid's and configuration's numbers of ``cfd._native.complete_1dv``, computed
+        with numpy's operations as :meth:`_complete_step` computes them (its logs and sqrt of
+        constants included), and its scalars (``cfd.native.PARAMETERS``; dt set per step)."""
+        grid, cfg = self.grid, self.config
+        c = cfg.constants
+        heights = self._heights
+        geometry = native.geometry(self._dy, self._dyc, heights, self._face_heights, self._face_weight,
+                                   np.log(heights[1:] / heights[:-1]), self._eps_source_weight,
+                                   concentration_gradient_coefficients(grid))
+        smooth = cfg.bed is not BedCondition.ROUGH_WALL
+        parameters = native.parameters({
+            "dt": 0.0, "nu": cfg.viscosity, "C_mu": c.C_mu, "sigma_k": c.sigma_k, "sigma_eps": c.sigma_eps,
+            "C1": c.C1, "C2": c.C2, "C3": c.C3, "kappa": c.kappa, "y1": self._y1,
+            "wall_log": 0.0 if smooth else np.log(30.0 * self._y1 / cfg.roughness),
+            "buoyancy": cfg.relative_density * cfg.gravity * cfg.cos_theta, "S_c": c.S_c,
+            "sqrt_C_mu": np.sqrt(c.C_mu), "kappa_y1": c.kappa * self._y1, "C_mu_34": c.C_mu**0.75,
+            "length_max": self._length_max,
+            "surface_length": c.kappa * boundary.SURFACE_LENGTH_FRACTION * cfg.depth,
+            "top_half_dy": (grid.depth - grid.y_centres[-1]) * self._dy[-1, 0],
+            "k_floor": K_FLOOR, "eps_floor": EPS_FLOOR, "smooth_E": boundary.SMOOTH_WALL_E,
+            "sublayer_y_plus": boundary.SUBLAYER_Y_PLUS, "smooth_wall": float(smooth),
+            "damped_surface": float(cfg.surface == "damped"),
+            "smooth_iterations": boundary.SMOOTH_WALL_ITERATIONS})
+        return geometry, parameters
 
     @staticmethod
     def _diffusion_rows(alpha: np.ndarray, dy: np.ndarray, inertia: np.ndarray | float = 1.0

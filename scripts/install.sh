@@ -26,7 +26,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 # reinstall only when the package definition or the compiled kernels' source changed
 stamp=".venv/.bedload-installed"
-want="$(cat pyproject.toml setup.py coupling/kernels/_native.c | sha256sum | cut -d' ' -f1)"
+want="$(cat pyproject.toml setup.py coupling/kernels/_native.c cfd/_native.c | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "bedload install: pip install -e .[mpi,test]"
     .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[mpi,test]"

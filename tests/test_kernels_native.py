@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cfd import native as fluid_native
 from cfd.grid import Grid
 from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
@@ -158,6 +159,7 @@ def test_the_compiled_loops_are_in_use_where_they_can_be_built():
     compiled_module()
     if os.environ.get(native.ENVIRONMENT, "auto") in ("auto", "compiled"):
         assert native.enabled and native.kernels() == "compiled"
+        assert fluid_native.available and fluid_native.enabled  # cfd._native, built beside it
 
 
 @pytest.mark.parametrize("choice, expected", [("numpy", "numpy"), ("auto", None), ("NumPy ", "numpy")])
@@ -204,6 +206,7 @@ def test_a_coupled_interval_is_the_same_with_either_loops(tmp_path, monkeypatch)
     for enabled in (True, False):
         monkeypatch.setattr(native, "_native", module)
         monkeypatch.setattr(native, "enabled", enabled)
+        monkeypatch.setattr(fluid_native, "enabled", enabled)  # the 1DV fluid step's loop too
         with Liggghts(tmp_path / f"log.{enabled}") as lmp, Coupler(case, lmp) as coupler:
             coupler.add_grains(60)
             for _ in range(3):

@@ -11,9 +11,13 @@ stencil's projection and gather, the drag coefficients of one grain diameter, th
 fluctuations (``dispersion.EddyDispersion.sample``, after its draws) and the non-drag force
 estimate (``coupling.coupler.grains.NonDragForces.estimate``).
 
-The extension is built by ``pip install`` when a C compiler and the Python headers are there
-(``setup.py``, optional); without it every kernel runs its numpy loop, with the same results
-to round-off (``tests/test_kernels_native.py`` states the bounds).
+The same switch covers the compiled loop of the 1DV fluid step's k and eps (``cfd.native``,
+``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
+either every compiled loop or none.
+
+The extensions are built by ``pip install`` when a C compiler and the Python headers are there
+(``setup.py``, optional); without them every kernel runs its numpy loop, with the same results
+to round-off (``tests/test_kernels_native.py`` and ``tests/test_cfd_native.py`` state the bounds).
 The environment variable ``BEDLOAD_KERNELS`` chooses: ``auto`` (default: compiled when built),
 ``numpy`` (always numpy), ``compiled`` (compiled, and an error when it is not built). Another
 value, or ``compiled`` without the build, leaves the numpy loops in place and sets ``problem``:
@@ -27,6 +31,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
+from cfd import native as fluid_native
 
 #: Environment variable that chooses the loops, and its allowed values.
 ENVIRONMENT = "BEDLOAD_KERNELS"
@@ -43,6 +49,8 @@ def _load():
         return None, f"numpy ({ENVIRONMENT}=numpy)", None
     try:
         from coupling.kernels import _native
+        if not fluid_native.available:
+            from cfd import _native as _fluid  # noqa: F401  (raises the ImportError to report)
     except ImportError as error:
         if choice == "compiled":
             return None, "numpy", (f"{ENVIRONMENT}=compiled, but the compiled kernels are not built ({error}): "
@@ -55,6 +63,7 @@ _native, description, problem = _load()
 
 #: Whether the compiled loops are in use.
 enabled = _native is not None
+fluid_native.enabled = enabled  # the 1DV fluid step's loop, by the same choice
 
 
 def check() -> None:

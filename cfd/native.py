@@ -1,0 +1,65 @@
+"""The compiled loop of the 1DV fluid step's k and eps (``cfd._native``, C), and whether it is used.
+
+:meth:`cfd.solver.FlowModel._complete_step` is written in numpy, and that is its definition.
+On a grid of one column (nx = 1, the 1DV model of every built-in case) its arrays hold a few
+dozen numbers, and numpy's cost per call sets its time (about 0.7 ms per step for some 150
+operations); ``_native.c`` holds the same loop compiled, with the same floating-point
+operations in the same order (it says where the C library's log and pow may differ from
+numpy's in the last bit). The step calls it when ``enabled`` and nx = 1.
+
+The extension is built by ``pip install`` with bedload's other compiled loops (``setup.py``,
+optional). ``enabled`` is True when it is built; ``coupling.kernels.native`` sets it with its
+own switch (``BEDLOAD_KERNELS``), so that one choice covers every compiled loop of a run.
+``tests/test_cfd_native.py`` bounds the difference from the numpy step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from cfd import _native
+except ImportError:  # no C compiler at install time: the numpy step
+    _native = None
+
+#: Whether the compiled loop is built.
+available = _native is not None
+#: Whether the 1DV step uses it.
+enabled = available
+
+#: The scalars of ``_native.complete_1dv``, in the order of its enum.
+PARAMETERS = ("dt", "nu", "C_mu", "sigma_k", "sigma_eps", "C1", "C2", "C3", "kappa", "y1", "wall_log",
+              "buoyancy", "S_c", "sqrt_C_mu", "kappa_y1", "C_mu_34", "length_max", "surface_length",
+              "top_half_dy", "k_floor", "eps_floor", "smooth_E", "sublayer_y_plus", "smooth_wall",
+              "damped_surface", "smooth_iterations")
+
+
+def geometry(dy, dyc, heights, face_heights, face_weight, log_y, eps_weight, gradient) -> np.ndarray:
+    """The grid's numbers the loop reads, in one buffer (the order of ``_native.c``'s
+    ``geometry_of``): per-cell and per-face columns of the step, and the coefficients
+    (below, centre, above, h) of ``kepsilon.concentration_gradient``."""
+    below, centre, above, h = gradient
+    parts = (dy, dyc, heights, face_heights, face_weight, log_y, eps_weight, below, centre, above, h)
+    return np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(a, dtype=float)) for a in parts]))
+
+
+def parameters(values: dict) -> np.ndarray:
+    """The scalars of the loop, in ``PARAMETERS`` order, from a dict of them."""
+    return np.array([float(values[name]) for name in PARAMETERS])
+
+
+def complete_1dv(geometry_buffer: np.ndarray, parameter_buffer: np.ndarray, k, eps, U, nu_t, C, S_k, fraction
+                 ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """k, eps (ny, 1) of the step, the wall function's u* of ``U[0]`` and 0; or, when a
+    tridiagonal system is singular, info > 0 (``_native.c``: which system and dgtsv's info)."""
+    ny = k.shape[0]
+    k_new = np.empty((ny, 1))
+    eps_new = np.empty((ny, 1))
+    work = np.empty(12 * ny)
+    contiguous = np.ascontiguousarray
+    u_star, info = _native.complete_1dv(geometry_buffer, parameter_buffer, contiguous(k, dtype=float),
+                                        contiguous(eps, dtype=float), contiguous(U, dtype=float),
+                                        contiguous(nu_t, dtype=float), contiguous(C, dtype=float),
+                                        contiguous(S_k, dtype=float), contiguous(fraction, dtype=float),
+                                        k_new, eps_new, work)
+    return k_new, eps_new, u_star, info
