@@ -1,5 +1,9 @@
 /* Compiled loop of the 1DV fluid step's k and eps (cfd/native.py; README "Speed").
  *
+ *   momentum_1dv   step 1 of solver.FlowModel.begin_step on a grid of one column (nx = 1):
+ *                  the momentum predictor with the wall stress and the drag implicit, and
+ *                  the force the equation applied;
+ *   momentum_terms_1dv   solver.FlowModel.momentum_terms on one column;
  *   complete_1dv   solver.FlowModel._complete_step on a grid of one column (nx = 1):
  *                  the wall function's u*, P_k (kepsilon.shear_production), G
  *                  (kepsilon.buoyant_production), the source split
@@ -324,8 +328,105 @@ done:
     return result;
 }
 
+/* momentum_1dv(dt, rho, g_slope, dy, dyc, U, gamma_corner, c_wall, C, F_x, K, U_p, U_new, force_x, work)
+ *
+ * Step 1 of solver.FlowModel.begin_step on one column (nx = 1): the momentum predictor
+ * alpha dU/dt = alpha g sin(theta) + d/dy(alpha Gamma dU/dy) + F/rho + K (U_p - U)/rho with the
+ * wall stress and the drag implicit, into U_new, and the force the equation applied,
+ * rho (F/rho + K U_p/rho - K/rho U_new), into force_x. Arrays of ny values but dyc and
+ * gamma_corner (ny - 1) and work (3 ny). Returns dgtsv's info (0: solved). With one column
+ * a cell field averaged to its x-face is the field itself (0.5 (a + a) = a), as numpy has it. */
+static PyObject *momentum_1dv(PyObject *self, PyObject *args)
+{
+    double dt, rho, g_slope, c_wall;
+    Py_buffer dyb, dycb, ub, gcb, cb, fxb, kb, upb, unb, fob, wb;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "dddy*y*y*y*dy*y*y*y*w*w*w*", &dt, &rho, &g_slope, &dyb, &dycb, &ub, &gcb, &c_wall,
+                          &cb, &fxb, &kb, &upb, &unb, &fob, &wb))
+        return NULL;
+    Py_ssize_t ny = dyb.len / 8;
+    if (ny < 2 || dycb.len != (ny - 1) * 8 || ub.len != ny * 8 || gcb.len != (ny - 1) * 8 || cb.len != ny * 8
+            || fxb.len != ny * 8 || kb.len != ny * 8 || upb.len != ny * 8 || unb.len != ny * 8
+            || fob.len != ny * 8 || wb.len < 3 * ny * 8) {
+        PyErr_SetString(PyExc_ValueError, "momentum_1dv: buffer sizes do not match the grid");
+        goto done;
+    }
+    const double *dy = dyb.buf, *dyc = dycb.buf, *U = ub.buf, *gc = gcb.buf, *C = cb.buf, *F_x = fxb.buf;
+    const double *K = kb.buf, *U_p = upb.buf;
+    double *U_new = unb.buf, *force = fob.buf, *w = wb.buf;
+    double *lower = w, *diag = w + ny, *upper = w + 2 * ny;
+    for (Py_ssize_t j = 0; j < ny; j++) {
+        double below = 0.0, above = 0.0, f = 1.0 - C[j];
+        if (j > 0)
+            below = dt * (0.5 * ((1.0 - C[j]) + (1.0 - C[j - 1]))) * gc[j - 1] / dyc[j - 1];
+        if (j < ny - 1)
+            above = dt * (0.5 * ((1.0 - C[j + 1]) + (1.0 - C[j]))) * gc[j] / dyc[j];
+        lower[j] = -below / dy[j];
+        diag[j] = f + (below + above) / dy[j];
+        upper[j] = -above / dy[j];
+        double drag = K[j] / rho, pull = K[j] * U_p[j] / rho;
+        if (j == 0)
+            diag[0] += dt * c_wall * f / dy[0];
+        diag[j] += dt * drag;
+        U_new[j] = f * U[j] + dt * (f * g_slope + F_x[j] / rho + pull);
+    }
+    Py_ssize_t info = gtsv(ny, lower + 1, diag, upper, U_new);
+    if (info == 0) {
+        for (Py_ssize_t j = 0; j < ny; j++)
+            force[j] = rho * (F_x[j] / rho + K[j] * U_p[j] / rho - K[j] / rho * U_new[j]);
+    }
+    result = PyLong_FromSsize_t(info);
+done:
+    PyBuffer_Release(&dyb);
+    PyBuffer_Release(&dycb);
+    PyBuffer_Release(&ub);
+    PyBuffer_Release(&gcb);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&fxb);
+    PyBuffer_Release(&kb);
+    PyBuffer_Release(&upb);
+    PyBuffer_Release(&unb);
+    PyBuffer_Release(&fob);
+    PyBuffer_Release(&wb);
+    return result;
+}
+
+/* momentum_terms_1dv(nu, nu_t, U1, u_star, gamma, gamma_corner) -> c_wall
+ *
+ * solver.FlowModel.momentum_terms on one column: Gamma = nu + nu_t at the cells (ny), its log
+ * mean at the interior y-faces (ny - 1) and the wall drag coefficient
+ * (boundary.wall_drag_coefficient) of the first cell's velocity U1 and the wall's u*. */
+static PyObject *momentum_terms_1dv(PyObject *self, PyObject *args)
+{
+    double nu, U1, u_star;
+    Py_buffer ntb, gb, gcb;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "dy*ddw*w*", &nu, &ntb, &U1, &u_star, &gb, &gcb))
+        return NULL;
+    Py_ssize_t ny = ntb.len / 8;
+    if (ny < 2 || gb.len != ny * 8 || gcb.len != (ny - 1) * 8) {
+        PyErr_SetString(PyExc_ValueError, "momentum_terms_1dv: buffer sizes do not match the grid");
+        goto done;
+    }
+    const double *nu_t = ntb.buf;
+    double *gamma = gb.buf, *corner = gcb.buf;
+    for (Py_ssize_t j = 0; j < ny; j++)
+        gamma[j] = nu + nu_t[j];
+    for (Py_ssize_t j = 0; j < ny - 1; j++)
+        corner[j] = log_mean(gamma[j], gamma[j + 1]);
+    double speed = fabs(U1);
+    result = PyFloat_FromDouble(speed > 0.0 ? u_star * u_star / np_max(speed, 1e-300) : 0.0);
+done:
+    PyBuffer_Release(&ntb);
+    PyBuffer_Release(&gb);
+    PyBuffer_Release(&gcb);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"complete_1dv", complete_1dv, METH_VARARGS, "solver.FlowModel._complete_step on one column (nx = 1)"},
+    {"momentum_1dv", momentum_1dv, METH_VARARGS, "step 1 of solver.FlowModel.begin_step on one column (nx = 1)"},
+    {"momentum_terms_1dv", momentum_terms_1dv, METH_VARARGS, "solver.FlowModel.momentum_terms on one column"},
     {NULL, NULL, 0, NULL},
 };
 

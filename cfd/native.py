@@ -63,3 +63,29 @@ def complete_1dv(geometry_buffer: np.ndarray, parameter_buffer: np.ndarray, k, e
                                         contiguous(S_k, dtype=float), contiguous(fraction, dtype=float),
                                         k_new, eps_new, work)
     return k_new, eps_new, u_star, info
+
+
+def momentum_1dv(dt: float, density: float, g_slope: float, dy, dyc, U, gamma_corner, c_wall: float, C, F_x, K,
+                 U_p) -> tuple[np.ndarray, np.ndarray, int]:
+    """U (ny, 1) of the momentum predictor of a 1DV step, the force the equation applied
+    (ny, 1) [N/m3] and dgtsv's info (0: solved)."""
+    ny = U.shape[0]
+    U_new = np.empty((ny, 1))
+    force_x = np.empty((ny, 1))
+    contiguous = np.ascontiguousarray
+    info = _native.momentum_1dv(dt, density, g_slope, contiguous(dy, dtype=float), contiguous(dyc, dtype=float),
+                                contiguous(U, dtype=float), contiguous(gamma_corner, dtype=float), c_wall,
+                                contiguous(C, dtype=float), contiguous(F_x, dtype=float), contiguous(K, dtype=float),
+                                contiguous(U_p, dtype=float), U_new, force_x, np.empty(3 * ny))
+    return U_new, force_x, info
+
+
+def momentum_terms_1dv(viscosity: float, nu_t, U1, u_star) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gamma (ny, 1), its log mean at the interior y-faces (ny - 1, 1) and the wall drag
+    coefficient (1,) of ``solver.FlowModel.momentum_terms`` on one column."""
+    ny = nu_t.shape[0]
+    gamma = np.empty((ny, 1))
+    corner = np.empty((ny - 1, 1))
+    c_wall = _native.momentum_terms_1dv(viscosity, np.ascontiguousarray(nu_t, dtype=float), float(U1[0]),
+                                        float(u_star[0]), gamma, corner)
+    return gamma, corner, np.array([c_wall])

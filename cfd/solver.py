@@ -242,9 +242,13 @@ class FlowModel:
         coupler does beside the DEM)."""
         s = self._state
         if self._state_momentum is None or self._state_momentum[0] is not s:
-            gamma = self.config.viscosity + self.eddy_viscosity()
-            gamma_corner = log_mean_interior_y_faces(to_x_faces(gamma))
-            c_wall = boundary.wall_drag_coefficient(s.U[0], self._bed_shear_velocity())
+            if native.enabled and not self._two_d:  # the same loop compiled (`cfd.native`)
+                gamma, gamma_corner, c_wall = native.momentum_terms_1dv(self.config.viscosity, self.eddy_viscosity(),
+                                                                        s.U[0], self._bed_shear_velocity())
+            else:
+                gamma = self.config.viscosity + self.eddy_viscosity()
+                gamma_corner = log_mean_interior_y_faces(to_x_faces(gamma))
+                c_wall = boundary.wall_drag_coefficient(s.U[0], self._bed_shear_velocity())
             for a in (gamma, gamma_corner, c_wall):
                 a.setflags(write=False)
             self._state_momentum = (s, gamma, gamma_corner, c_wall)
@@ -323,6 +327,8 @@ class FlowModel:
 
         nu_t = self.eddy_viscosity()
         gamma, gamma_corner, c_wall = self.momentum_terms()
+        if native.enabled and not self._two_d:  # the same loop compiled (`cfd.native`)
+            return self._begin_compiled_step(dt, sources, nu_t, gamma_corner, c_wall)
         fraction = 1.0 - sources.C                      # alpha at the cells
         fraction_u = to_x_faces(fraction)               # alpha at the x-faces
         fraction_corner = to_interior_y_faces(fraction_u)
@@ -383,6 +389,24 @@ class FlowModel:
         exchange = AppliedExchange(force_x=force_x, force_y=force_y,
                                    U_drag=0.5 * (U_drag + shift_x(U_drag, 1)), V_drag=V_drag, dt=dt)
         step = StepInProgress(self, exchange, (dt, sources, nu_t, fraction, U_new, V_new, P_new))
+        self._in_progress = step
+        return step
+
+    def _begin_compiled_step(self, dt: float, sources: Sources, nu_t: np.ndarray, gamma_corner: np.ndarray,
+                             c_wall: np.ndarray) -> "StepInProgress":
+        """Steps 1-2 of a 1DV step (:meth:`begin_step`, nx = 1: no projection) by
+        ``cfd._native.momentum_1dv``: the numpy code's U and applied force."""
+        s = self._state
+        cfg = self.config
+        ny = self.grid.ny
+        U_new, force_x, info = native.momentum_1dv(dt, cfg.density, cfg.gravity * cfg.slope, self._dy, self._dyc, s.U,
+                                                   gamma_corner, float(c_wall[0]), sources.C, sources.F_x, sources.K,
+                                                   sources.U_p)
+        if info:
+            raise np.linalg.LinAlgError(f"tridiagonal system of column 0 is singular (dgtsv info {info})")
+        exchange = AppliedExchange(force_x=force_x, force_y=np.zeros((ny, 1)), U_drag=U_new.copy(),
+                                   V_drag=np.zeros((ny, 1)), dt=dt)
+        step = StepInProgress(self, exchange, (dt, sources, nu_t, 1.0 - sources.C, U_new, s.V, s.P))
         self._in_progress = step
         return step
 

@@ -1,19 +1,22 @@
-"""The compiled loop of the 1DV fluid step's k and eps (``cfd/_native.c``) against the numpy step.
+"""The compiled loops of the 1DV fluid step (``cfd/_native.c``) against the numpy step.
 
 Each test takes steps of :class:`cfd.solver.FlowModel` from one state twice, with the compiled
-loop and with numpy's (``cfd.native.enabled`` switched), and bounds the difference:
+loops and with numpy's (``cfd.native.enabled`` switched), and bounds the difference of U, the
+force the momentum equation applied, the momentum terms (Gamma, its face values, the wall
+drag coefficient), k, eps and the wall's u*:
 
-- U is the momentum step's, which both share: equal to the bit;
-- k and eps: the loop does numpy's +, -, *, / and comparisons in numpy's order, and solves the
-  tridiagonal systems as LAPACK's dgtsv does; only its log and pow (log_mean of the
-  diffusivities, the smooth wall's log law, the power-law gradient weight of eps, k^1.5 of the
-  length-scale limits) are the C library's, which may differ from numpy's vectorised ones in
-  the last bit. One step carries an ulp of the weight through one diagonally dominant solve:
-  1e-14 relative (45 ulp) bounds it with room; a term coded wrong (a sign, a factor, a face
-  average) moves k or eps by more than 1e-6 over these steps.
+- the loops do numpy's +, -, *, / and comparisons in numpy's order, and solve the tridiagonal
+  systems as LAPACK's dgtsv does; only their log and pow (the log mean of the diffusivities,
+  the smooth wall's log law, the power-law gradient weight of eps, k^1.5 of the length-scale
+  limits) are the C library's, which may differ from numpy's vectorised ones in the last bit;
+- one step carries such an ulp through one diagonally dominant solve: 1e-14 relative (45 ulp)
+  bounds it with room (measured: 4e-16 of the largest value, 1.1e-15 for the applied force,
+  a difference of two drag terms in the deposit);
+- a term coded wrong (a sign, a factor, a face average) moves the fields by more than 1e-6
+  over these steps.
 
-Where a C compiler and the Python headers are present the loop must be built (the test of
-``tests/test_kernels_native.py`` fails otherwise); here it is skipped where it is not.
+The test of ``tests/test_kernels_native.py`` fails where a C compiler and the Python headers
+are present but the loops were not built; here the tests are skipped where they are not.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ def test_a_1dv_step_is_numpys_within_the_bound(name, monkeypatch):
     grid, config, dense = CASES[name]
     monkeypatch.setattr(native, "enabled", False)
     model = FlowModel(grid, config)
-    worst = {"k": 0.0, "eps": 0.0, "u_star": 0.0}
+    worst = {}
     for step in range(60):  # from the initial guess through the fast transient
         before = model.state
         sources = dense_sources(grid, step) if dense else None
@@ -65,14 +68,22 @@ def test_a_1dv_step_is_numpys_within_the_bound(name, monkeypatch):
         for compiled in (True, False):
             monkeypatch.setattr(native, "enabled", compiled)
             model.set_state(before)
-            state = model.advance(1e-3, sources)
-            results[compiled] = (state, model._bed_shear_velocity())
-        (new, u_new), (ref, u_ref) = results[True], results[False]
-        assert np.array_equal(new.U, ref.U) and np.array_equal(new.V, ref.V) and new.time == ref.time
-        for field in ("k", "eps"):
-            a, b = getattr(new, field), getattr(ref, field)
-            worst[field] = max(worst[field], float(np.max(np.abs(a - b) / np.abs(b))))
-        worst["u_star"] = max(worst["u_star"], float(np.max(np.abs(u_new - u_ref) / np.abs(u_ref))))
+            model._state_momentum = None  # the momentum terms of the state before, computed afresh
+            terms = model.momentum_terms()
+            state, applied = model.advance_with_exchange(1e-3, sources)
+            results[compiled] = (state, applied, model._bed_shear_velocity(), terms)
+        (new, applied, u_new, terms), (ref, applied_ref, u_ref, terms_ref) = results[True], results[False]
+        assert np.array_equal(new.V, ref.V) and np.array_equal(new.P, ref.P) and new.time == ref.time
+        pairs = {"U": (new.U, ref.U), "k": (new.k, ref.k), "eps": (new.eps, ref.eps), "u_star": (u_new, u_ref),
+                 "force_x": (applied.force_x, applied_ref.force_x), "U_drag": (applied.U_drag, applied_ref.U_drag),
+                 "gamma": (terms[0], terms_ref[0]), "gamma_corner": (terms[1], terms_ref[1]),
+                 "c_wall": (terms[2], terms_ref[2])}
+        for field, (a, b) in pairs.items():
+            assert a.shape == b.shape, field
+            scale = np.max(np.abs(b))
+            worst[field] = max(worst.get(field, 0.0), float(np.max(np.abs(a - b)) / scale) if scale > 0 else 0.0)
+        for field in ("force_y", "V_drag"):
+            assert np.array_equal(getattr(applied, field), getattr(applied_ref, field))
     assert max(worst.values()) <= BOUND, worst
 
 
