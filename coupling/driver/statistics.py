@@ -53,6 +53,7 @@ from coupling.kernels.handover import hand_over
 
 ANGLE_BINS = np.linspace(0.0, 90.0, 46)  # degrees
 _ANGLE_BIN_WIDTH = ANGLE_BINS[1] - ANGLE_BINS[0]
+_ANGLE_BINS_PER_DEGREE = 1.0 / _ANGLE_BIN_WIDTH
 STOKES_BINS = np.linspace(-2.0, 5.0, 351)  # log10 St, 0.02 decades per bin
 #: per-sample series kept for the standard errors (sums over this rank's grains, except q_s)
 SERIES = ("q_s", "u_moving_sum", "n_moving", "hop_sum", "hop_count", "hop_length_sum", "hop_length_count")
@@ -71,7 +72,7 @@ def histogram_quantile(counts: np.ndarray, edges: np.ndarray, q: float) -> float
 def _angle_histogram(angles: np.ndarray) -> np.ndarray:
     """Counts of angles in (0, 90] degrees in the bins of ANGLE_BINS (90 in the last one)."""
     n_bins = len(ANGLE_BINS) - 1
-    index = np.minimum((angles * (1.0 / _ANGLE_BIN_WIDTH)).astype(np.intp), n_bins - 1)
+    index = np.minimum((angles * _ANGLE_BINS_PER_DEGREE).astype(np.intp), n_bins - 1)
     return np.bincount(index, minlength=n_bins)
 
 
@@ -233,14 +234,8 @@ class ParticleStatistics:
         t.path_x[ids[seen]] += step[seen]
         hit = seen & (t.last_v[ids] < 0.0) & (v > 0.0) & (y < self.near_bed)
         if np.any(hit):
-            u_in, v_in = t.last_u[ids[hit]], t.last_v[ids[hit]]
-            impact = np.degrees(np.arctan2(-v_in, np.abs(u_in)))
-            rebound = np.degrees(np.arctan2(v[hit], np.abs(u[hit])))
-            self.impact_hist += _angle_histogram(impact)
-            self.rebound_hist += _angle_histogram(rebound)
+            self._bin_hits(t.last_u[ids[hit]], t.last_v[ids[hit]], u[hit], v[hit])
             self.n_impacts += int(hit.sum())
-            stokes = np.log10(np.maximum(self.stokes_per_speed * -v_in, 1e-300))
-            self.stokes_hist += np.histogram(np.clip(stokes, STOKES_BINS[0], STOKES_BINS[-1]), STOKES_BINS)[0]
             hop = t.max_y[ids[hit]] - y[hit]
             valid = np.isfinite(hop) & (hop > 0.0)
             if np.any(valid):
@@ -262,6 +257,16 @@ class ParticleStatistics:
         t.last_x[ids] = x
         t.seen[ids] = True
         t.last_sample[ids] = self.samples
+
+    def _bin_hits(self, u_in, v_in, u_out, v_out) -> None:
+        """The impact and rebound angles and the impact Stokes numbers of bed collisions (the
+        velocities of the last sample before each and of the first after) into their histograms."""
+        impact = np.degrees(np.arctan2(-v_in, np.abs(u_in)))
+        rebound = np.degrees(np.arctan2(v_out, np.abs(u_out)))
+        self.impact_hist += _angle_histogram(impact)
+        self.rebound_hist += _angle_histogram(rebound)
+        stokes = np.log10(np.maximum(self.stokes_per_speed * -v_in, 1e-300))
+        self.stokes_hist += np.histogram(np.clip(stokes, STOKES_BINS[0], STOKES_BINS[-1]), STOKES_BINS)[0]
 
     def record_contacts(self, contacts: int) -> None:
         self.sum_contacts += contacts
