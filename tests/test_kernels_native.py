@@ -12,7 +12,10 @@ loops and with numpy's (``native.enabled`` switched), and bounds the difference:
   each differs by a few ulp, which the exponents of the laws (Re_p^(0.82 - 0.05 w), 10^poly,
   alpha^(1 - chi), with w = log10 Re_p <= 5) carry into C_D Re_p multiplied by at most
   ~ln(10) |w| |d poly/dw| + ... < 50: 1e-13 relative bounds it; a formula or a range of the
-  standard curve coded wrong differs by more than 1e-4.
+  standard curve coded wrong differs by more than 1e-4;
+- the particle statistics' loops (profile bins, hop tracker, bed collisions) sum as numpy
+  does (pairwise, bincount's order) and leave the bins of collisions at a bin edge to numpy's
+  atan2 and log10: every sum, histogram and tracker array must be equal to the bit.
 
 Where a C compiler and the Python headers are present, the install must have built the
 loops (``setup.py``): the test fails if they are missing there, and is skipped elsewhere.
@@ -289,3 +292,208 @@ def test_the_doctor_reports_loops_that_cannot_be_had_instead_of_refusing():
                             timeout=120)
     line = [ln for ln in result.stdout.splitlines() if ln.startswith("kernels")]
     assert line and "BEDLOAD_KERNELS = 'fast' is not allowed" in line[0], result.stdout + result.stderr
+
+
+# -- the particle statistics (coupling.driver.statistics) ---------------------------------------
+
+STATS_LENGTH_X = 0.05  # [m]
+STOKES_PER_SPEED = 1444.4  # [s/m]
+
+
+def particle_statistics():
+    """Statistics of a 5 cm bed, 4 cm deep (bins from -2.5 mm), collisions below 4 mm."""
+    from coupling.driver.statistics import ParticleStatistics
+
+    return ParticleStatistics(depth=0.04, y_low=-0.0025, bin_width=0.00125, area=0.006, grain_volume=6.5e-8,
+                              near_bed=0.004, length_x=STATS_LENGTH_X, stokes_per_speed=STOKES_PER_SPEED,
+                              moving_speed=0.01)
+
+
+def statistics_samples(count: int = 50, pool: int = 80, seed: int = 10) -> list[tuple]:
+    """``count`` samples (ids as LIGGGHTS gives them, int32, in no order; x, y, u, v) of grains
+    hopping over the bed at -0.3 to 1 m/s (x wraps across the 5 cm period every 10 samples or
+    so, both ways), some below and some above the profile bins; each grain is missing from 15 %
+    of the samples (so it comes back after gaps), a block of them from samples 10-13, every
+    grain from sample 25. Six more grains, each in two samples, hit the bed with angles or log10
+    St at bin edges (samples 31, 35 and 41: the bins left to numpy), at 90 degrees, at St below
+    and above the histogram, and rising (a hop of negative height)."""
+    from coupling.driver.statistics import STOKES_BINS
+
+    rng = np.random.default_rng(seed)
+    dt = 0.005  # [s]
+    period = rng.integers(4, 12, pool)  # samples per hop
+    phase, height = rng.uniform(0.0, 1.0, pool), rng.uniform(0.0005, 0.006, pool)
+    base = np.full(pool, 0.0005)
+    base[:5], base[5:10] = -0.004, 0.05  # below the bins (near the bed) and above them (far from it)
+    speed, x0 = rng.uniform(-0.3, 1.0, pool), rng.uniform(0.0, STATS_LENGTH_X, pool)
+    present = rng.uniform(size=(count, pool)) < 0.85
+    present[10:14, 20:30] = False
+    present[25] = False
+    special = {  # sample: (id, u, v, y) of the crafted grains
+        30: (201, 1.0, -np.tan(np.radians(20.0)), 0.002), 31: (201, 1.0, 0.5, 0.001),
+        34: (202, 0.5, -0.2, 0.002), 35: (202, -1.0, np.tan(np.radians(36.0)), 0.001),
+        40: (203, 0.3, -10.0 ** STOKES_BINS[120] / STOKES_PER_SPEED, 0.002), 41: (203, 0.3, 0.1, 0.001),
+        15: (204, 0.0, -0.1, 0.002), 16: (204, 0.0, 0.1, 0.001),
+        18: (205, 0.2, -1e-8, 0.002), 19: (205, 0.2, 0.1, 0.001),
+        20: (205, 0.2, -200.0, 0.002), 21: (205, 0.2, 0.1, 0.001),
+        44: (206, 0.2, -0.1, 0.001), 45: (206, 0.2, 0.1, 0.002),
+    }
+    out = []
+    for k in range(count):
+        g = np.flatnonzero(present[k])
+        rng.shuffle(g)
+        s = (k / period[g] + phase[g]) % 1.0  # fraction of the hop flown
+        y = base[g] + height[g] * np.sin(np.pi * s)
+        v = height[g] * np.pi / (period[g] * dt) * np.cos(np.pi * s)
+        u = speed[g] + 0.05 * rng.normal(size=g.size)
+        x = (x0[g] + speed[g] * k * dt) % STATS_LENGTH_X
+        ids = g + 1
+        if k in special:
+            grain, u_s, v_s, y_s = special[k]
+            ids, x = np.append(ids, grain), np.append(x, 0.01 * (grain - 200))
+            u, v, y = np.append(u, u_s), np.append(v, v_s), np.append(y, y_s)
+        out.append((ids.astype(np.int32), x, y, u, v))
+    return out
+
+
+class OtherRank:
+    """A communicator of two ranks (``Get_size``, ``allgather``) in which the other rank hands
+    over, for every id, the row of a grain it saw in the previous sample, descending at 0.2 m/s
+    (``hand_over``: the grains that arrive here adopt it)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def Get_size(self):
+        return 2
+
+    def allgather(self, outgoing):
+        self.calls += 1  # one hand-over per record, after samples has counted it
+        ids = np.arange(400)
+        rows = [np.full(400, -0.2), np.full(400, 0.3), np.full(400, 0.003), np.ones(400, dtype=bool),
+                np.full(400, self.calls - 1, dtype=np.int64), (0.001 * ids) % STATS_LENGTH_X, np.full(400, 0.02)]
+        return [outgoing, [ids] + rows]
+
+
+def assert_same_bits(a, b, where="state"):
+    """a and b the same to the bit (arrays: dtype, shape and bytes; floats: bytes; NaN payloads
+    and the sign of zeros included), recursively through dicts."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_same_bits(a[key], b[key], f"{where}/{key}")
+    elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        assert (a.dtype, a.shape) == (b.dtype, b.shape) and a.tobytes() == b.tobytes(), where
+    elif isinstance(a, float):
+        assert type(b) is float and np.float64(a).tobytes() == np.float64(b).tobytes(), (where, a, b)
+    else:
+        assert type(a) is type(b) and a == b, (where, a, b)
+
+
+@pytest.mark.parametrize("mpi", [False, True], ids=["serial", "handed-over"])
+def test_particle_statistics_equal_numpys(both, monkeypatch, mpi):
+    """``ParticleStatistics.record`` over the 50 samples of ``statistics_samples``: every sum,
+    histogram, series, scalar and tracker array the same to the bit with the compiled loops
+    (``native.profiles``, ``native.collisions``) as with numpy's. The collisions' angles and
+    log10 St are the C library's atan2 and log10, which may differ from numpy's by an ulp: equal
+    bins, and the three samples whose values lie at bin edges are binned by numpy
+    (``_bin_hits``, called there only). "handed-over": under a communicator of two ranks, the
+    grains that arrive take the other rank's rows (``hand_over``) before the loop."""
+    from coupling.driver.statistics import ParticleStatistics
+
+    samples = statistics_samples()
+    concentration = np.linspace(0.0, 0.01, 30)
+    binned = []
+    bin_hits = ParticleStatistics._bin_hits
+
+    def counted(self, *hits):
+        binned[-1] += 1
+        return bin_hits(self, *hits)
+
+    monkeypatch.setattr(ParticleStatistics, "_bin_hits", counted)
+
+    def run():
+        binned.append(0)
+        stats, comm = particle_statistics(), OtherRank() if mpi else None
+        hops, impacts = [], []
+        for k, (ids, x, y, u, v) in enumerate(samples):
+            stats.record(ids, x, y, u, v, q_s=1e-4 * k, concentration_profile=concentration * k, comm=comm)
+            hops.append(list(stats._hops_now))
+            impacts.append(stats.n_impacts)
+        return stats, hops, impacts
+
+    (compiled, hops_c, _), (reference, hops_n, impacts) = both(run)
+    assert_same_bits(compiled.state_dict(), reference.state_dict())
+    assert_same_bits({"hops": np.array(hops_c)}, {"hops": np.array(hops_n)})
+    # the samples do what the docstring says
+    assert binned == [3, np.count_nonzero(np.diff(impacts, prepend=0))]
+    r = reference.reduced(None)
+    assert r["n_impacts"] > 200 and 0 < r["n_hops"] < r["n_impacts"] and 0 < r["n_hop_lengths"] <= r["n_impacts"]
+    assert mpi or r["n_hop_lengths"] < r["n_hops"]
+    assert reference.count.sum() < reference.sum_grains and np.all(reference.stokes_hist[[0, -1]] > 0)
+    assert reference.impact_hist[-1] > 0 and np.isnan(reference.tracker.path_x).any()
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 16, 17, 127, 128, 129, 136, 255, 257, 1000, 4099, 20000])
+def test_statistics_sums_equal_numpys_at_every_size(both, n):
+    """Four samples of n grains near the bed, descending and rising in turn (2n collisions, hops
+    of either sign, n hop lengths known): numpy sums the moving grains' u, the hop heights and the hop lengths pairwise
+    (in blocks of 8 up to 128 values, halves beyond), the compiled loop likewise: the same bits."""
+    rng = np.random.default_rng(n)
+    ids = rng.permutation(np.arange(1, 3 * n + 1))[:n]
+    x = rng.uniform(0.0, STATS_LENGTH_X, (4, n))
+    y = rng.uniform(-0.003, 0.004, (4, n))
+    u = rng.normal(size=(4, n)) * 10.0 ** rng.uniform(-3.0, 1.0, (4, n))
+    down_up = np.array([[-1.0], [1.0], [-1.0], [1.0]])
+    v = np.abs(rng.normal(size=(4, n))) * 10.0 ** rng.uniform(-3.0, 1.0, (4, n)) * down_up
+
+    def run():
+        stats = particle_statistics()
+        for k in range(4):
+            stats.record(ids, x[k], y[k], u[k], v[k], q_s=0.0)
+        return stats
+
+    compiled, reference = both(run)
+    assert_same_bits(compiled.state_dict(), reference.state_dict())
+    assert reference.n_impacts == 2 * n and reference.n_hops > 0 and reference.series["hop_length_count"][-1] == n
+
+
+def test_compiled_collisions_refuse_duplicate_ids_and_other_dtypes(monkeypatch):
+    """A sample naming a grain twice is a ValueError that leaves the tracker as it was (numpy's
+    fancy assignment would keep one of the rows); tracker arrays of another dtype a TypeError."""
+    monkeypatch.setattr(native, "_native", compiled_module())
+    monkeypatch.setattr(native, "enabled", True)
+    stats = particle_statistics()
+    stats.record(np.array([1, 2, 3]), np.full(3, 0.01), np.full(3, 0.002), np.ones(3), -np.ones(3), q_s=0.0)
+    before = stats.state_dict()["tracker"]
+    with pytest.raises(ValueError, match="an id appears twice"):
+        stats.record(np.array([3, 2, 4, 2]), np.full(4, 0.01), np.full(4, 0.001), np.ones(4), np.ones(4), q_s=0.0)
+    assert_same_bits(stats.state_dict()["tracker"], before)
+    stats.tracker.seen = stats.tracker.seen.astype(np.int8)
+    with pytest.raises(TypeError, match="seen must be contiguous bool"):
+        stats.record(np.array([1]), np.full(1, 0.01), np.full(1, 0.001), np.ones(1), np.ones(1), q_s=0.0)
+
+
+def test_particle_statistics_of_coupled_intervals_equal_numpys(tmp_path, monkeypatch):
+    """The samples of 40 intervals of the default case (60 grains dropped onto the bed, falling
+    and bouncing), each recorded by two statistics of the run (``run.particle_statistics``), one
+    with the compiled loops and one with numpy's: the same state to the bit."""
+    module = compiled_module()
+    from coupling.driver.run import particle_statistics as run_statistics
+    from coupling.tools.common import resolve_case
+    case = resolve_case(None).replace(run={"overlap": False})
+    coupler_loops = native.enabled  # the coupler's own kernels run as chosen
+    monkeypatch.setattr(native, "_native", module)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as coupler:
+        coupler.add_grains(60)
+        stats = {True: run_statistics(case, coupler), False: run_statistics(case, coupler)}
+        for _ in range(40):
+            coupler.step()
+            s = coupler.sample
+            for enabled, st in stats.items():
+                monkeypatch.setattr(native, "enabled", enabled)
+                st.record(s.ids, s.x, s.y, s.u, s.v, st.transport_rate(s.u),
+                          concentration_profile=coupler.concentration.mean(axis=1))
+            monkeypatch.setattr(native, "enabled", coupler_loops)
+    assert_same_bits(stats[True].state_dict(), stats[False].state_dict())
+    assert stats[False].count.sum() > 0 and stats[False].n_impacts > 0  # 11 here

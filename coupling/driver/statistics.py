@@ -38,6 +38,10 @@ with one sum and checkpoints store them as they are. The hop tracker is per-grai
 memory: under MPI the rows of grains that moved to another rank follow them there
 (``coupling.kernels.handover``); the tracker notes the sample at which it last saw each id, and a
 reversal counts only between consecutive samples (never against a stale velocity).
+
+The per-grain loops of ``record`` (profile bins, hop tracker, collisions) run compiled when
+the compiled kernels are there (``coupling.kernels.native``), with the same results to the
+bit; the numpy code here is their definition.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupling.driver.uncertainty import batch_means, ratio_batch_means
+from coupling.kernels import native
 from coupling.kernels.handover import hand_over
 
 ANGLE_BINS = np.linspace(0.0, 90.0, 46)  # degrees
@@ -200,17 +205,23 @@ class ParticleStatistics:
         self.sum_q2 += q_s * q_s
         self.sum_grains += len(ids)
         u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
-        moving = u * u + v * v > self.moving_speed * self.moving_speed
         self.series["q_s"].append(float(q_s))
-        self.series["u_moving_sum"].append(float(u[moving].sum()))
-        self.series["n_moving"].append(int(moving.sum()))
-        nb = len(self.count)
-        which = np.floor((np.asarray(y) - self.edges[0]) * self._inv_bin_width)
-        inside = (which >= 0.0) & (which < nb)
-        w = which[inside].astype(np.intp)
-        self.count += np.bincount(w, minlength=nb)
-        self.sum_u += np.bincount(w, weights=u[inside], minlength=nb)
-        self.sum_v += np.bincount(w, weights=v[inside], minlength=nb)
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            u_moving, n_moving = native.profiles(y, u, v, self.edges[0], self._inv_bin_width, self.moving_speed,
+                                                 self.count, self.sum_u, self.sum_v)
+            self.series["u_moving_sum"].append(u_moving)
+            self.series["n_moving"].append(n_moving)
+        else:
+            moving = u * u + v * v > self.moving_speed * self.moving_speed
+            self.series["u_moving_sum"].append(float(u[moving].sum()))
+            self.series["n_moving"].append(int(moving.sum()))
+            nb = len(self.count)
+            which = np.floor((np.asarray(y) - self.edges[0]) * self._inv_bin_width)
+            inside = (which >= 0.0) & (which < nb)
+            w = which[inside].astype(np.intp)
+            self.count += np.bincount(w, minlength=nb)
+            self.sum_u += np.bincount(w, weights=u[inside], minlength=nb)
+            self.sum_v += np.bincount(w, weights=v[inside], minlength=nb)
         if concentration_profile is not None:
             if self.sum_concentration is None:
                 self.sum_concentration = np.zeros_like(concentration_profile)
@@ -225,6 +236,9 @@ class ParticleStatistics:
             return
         t = self.tracker
         t.grow(int(ids.max()))
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            self._collisions_compiled(ids, x, y, u, v)
+            return
         seen = t.seen[ids] & (t.last_sample[ids] == self.samples - 1)
         t.max_y[ids[~seen]] = -np.inf  # new here (or back after a gap): its hop is unknown
         t.path_x[ids[~seen]] = np.nan
@@ -267,6 +281,27 @@ class ParticleStatistics:
         self.rebound_hist += _angle_histogram(rebound)
         stokes = np.log10(np.maximum(self.stokes_per_speed * -v_in, 1e-300))
         self.stokes_hist += np.histogram(np.clip(stokes, STOKES_BINS[0], STOKES_BINS[-1]), STOKES_BINS)[0]
+
+    def _collisions_compiled(self, ids, x, y, u, v) -> None:
+        """`_collisions` after the tracker has grown, its loop compiled (``native.collisions``);
+        the ids unique, as the engine's are (the loop refuses duplicates)."""
+        hits, deferred, hop_sum, n_hops, hop_max, length_sum, n_lengths = native.collisions(
+            ids, x, y, u, v, self.tracker, self.samples, self.length_x, self.near_bed, self.stokes_per_speed,
+            _ANGLE_BINS_PER_DEGREE, STOKES_BINS, self.impact_hist, self.rebound_hist, self.stokes_hist)
+        if not hits.shape[1]:
+            return
+        if deferred:  # a value at a bin edge: numpy's atan2 and log10 choose the bins, as in `_collisions`
+            self._bin_hits(*hits)
+        self.n_impacts += hits.shape[1]
+        if n_hops:
+            self.sum_hop += hop_sum
+            self.max_hop = max(self.max_hop, hop_max)
+            self.n_hops += n_hops
+            self._hops_now[0] += hop_sum
+            self._hops_now[1] += n_hops
+        if n_lengths:
+            self._hops_now[2] += length_sum
+            self._hops_now[3] += n_lengths
 
     def record_contacts(self, contacts: int) -> None:
         self.sum_contacts += contacts

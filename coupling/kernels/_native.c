@@ -1,8 +1,9 @@
-/* Compiled loops of the exchange kernels, for the few-grain intervals where numpy's
- * per-call cost dominates (coupling/kernels/native.py; README "Speed").
+/* Compiled loops of the exchange kernels and the particle statistics, for the few-grain
+ * intervals where numpy's per-call cost dominates (coupling/kernels/native.py; README "Speed").
  *
- * Every function here is the loop of one numpy kernel of coupling/kernels/exchange.py or
- * coupling/kernels/drag.py, with the same floating-point operations in the same order:
+ * Every function here is the loop of one numpy kernel of coupling/kernels/exchange.py,
+ * coupling/kernels/drag.py and the others below, with the same floating-point operations in
+ * the same order:
  *
  *   interpolate_rows   exchange.interpolate_stack on a grid of one column (nx = 1)
  *   stencil_rows       exchange._projection_entries on a grid of one column (nx = 1)
@@ -13,13 +14,21 @@
  *                      of the held draws, and the lifetimes counted down)
  *   non_drag_forces    coupler.grains.NonDragForces.estimate (the loop of the coupler's
  *                      grain side that the implicit drag needs)
+ *   profiles           driver.statistics.ParticleStatistics.record (the profile bins and the
+ *                      moving grains' u)
+ *   collisions         driver.statistics.ParticleStatistics._collisions (the hop tracker, the
+ *                      bed collisions, their histograms and the hop sums)
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
  * -ffp-contract=off, setup.py); log, log10, exp and pow are the C library's, which may
  * differ from numpy's own vectorised ones in the last bit, and the drag's |u_r|^2 is summed
  * x, y, z in turn where numpy's einsum sums x + z first, then y (a last-bit difference too;
- * tests/test_kernels_native.py states the bounds).
+ * tests/test_kernels_native.py states the bounds). Sums that numpy takes with .sum() are
+ * its pairwise sums (numpy_sum), and np.bincount's in grain order. The statistics' atan2
+ * and log10 only choose histogram bins; where the C library's and numpy's could choose
+ * differently (a value at a bin edge) the bins are left to numpy (collisions: EDGE_MARGIN),
+ * so the statistics are numpy's to the bit.
  *
  * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
  * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
@@ -506,6 +515,277 @@ done:
     return result;
 }
 
+/* numpy's sum of n float64 values: add.reduce starts from the identity 0.0 and adds the
+ * pairwise sum of all n (numpy/_core/src/umath/loops_utils.h.src, pairwise_sum: below 8
+ * values in turn; up to 128 in eight interleaved partial sums, added pairwise, then the rest
+ * in turn; beyond, the two halves, split at a multiple of 8) */
+static double pairwise_sum(const double *a, Py_ssize_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8], res;
+        Py_ssize_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    Py_ssize_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+static double numpy_sum(const double *a, Py_ssize_t n)
+{
+    return 0.0 + pairwise_sum(a, n);
+}
+
+/* profiles(y, u, v, y_low, inv_bin_width, moving_speed, count, sum_u, sum_v)
+ *     -> (u_moving_sum, n_moving)
+ *
+ * The loop of statistics.ParticleStatistics.record over one sample of n grains: the grains
+ * in the profile bins floor((y - y_low) inv_bin_width) in [0, nb) counted into count (nb,)
+ * and their u and v summed into sum_u and sum_v, each bin's sum of the sample added from
+ * 0.0 in grain order (np.bincount), then to the bin; and the sum (numpy's, pairwise) and the
+ * number of the u of the grains with u^2 + v^2 > moving_speed^2. */
+static PyObject *profiles(PyObject *self, PyObject *args)
+{
+    Py_buffer y, u, v, count, sum_u, sum_v;
+    double y_low, inv_width, moving_speed;
+    PyObject *result = NULL;
+    double *scratch = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*dddw*w*w*", &y, &u, &v, &y_low, &inv_width, &moving_speed, &count, &sum_u,
+                          &sum_v))
+        return NULL;
+    Py_ssize_t n = y.len / 8, nb = count.len / 8;
+    if (check_size(&u, n, 8, "u") || check_size(&v, n, 8, "v") || check_size(&sum_u, nb, 8, "sum_u")
+            || check_size(&sum_v, nb, 8, "sum_v"))
+        goto done;
+    /* the moving grains' u (n), then per bin the sample's sums of u and v and its count (nb each) */
+    scratch = PyMem_Calloc((size_t)(n + 3 * nb) + 1, sizeof(double));
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *moving = scratch, *bin_u = scratch + n, *bin_v = bin_u + nb, *bin_n = bin_v + nb;
+    const double *yp = y.buf, *up = u.buf, *vp = v.buf;
+    double *c = count.buf, *su = sum_u.buf, *sv = sum_v.buf;
+    double threshold = moving_speed * moving_speed;
+    Py_ssize_t n_moving = 0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double uu = up[p], vv = vp[p];
+        if (uu * uu + vv * vv > threshold)
+            moving[n_moving++] = uu;
+        double which = floor((yp[p] - y_low) * inv_width);
+        if (which >= 0.0 && which < (double)nb) {
+            Py_ssize_t w = (Py_ssize_t)which;
+            bin_n[w] += 1.0;  /* an integer count: exact */
+            bin_u[w] += uu;
+            bin_v[w] += vv;
+        }
+    }
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        c[b] += bin_n[b];
+        su[b] += bin_u[b];
+        sv[b] += bin_v[b];
+    }
+    result = Py_BuildValue("dn", numpy_sum(moving, n_moving), n_moving);
+done:
+    PyMem_Free(scratch);
+    PyBuffer_Release(&y);
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&count);
+    PyBuffer_Release(&sum_u);
+    PyBuffer_Release(&sum_v);
+    return result;
+}
+
+/* How close (in bins) an angle or a log10 St of a bed collision may come to an inner edge of
+ * its histogram before the bin is left to numpy: the C library's atan2 and log10 and
+ * numpy's own (vectorised, AVX512_SKX here) ones differ by 2 ulp at most, 7e-15 bins of the
+ * angles (2 degrees wide, up to 90) and 4e-14 bins of log10 St (0.02 decades, within
+ * [-2, 5]) in 200 000 values of each (numpy 2.4, 2026-12-21); the margin is 20 000 times
+ * that (a collision lands within it about once in 1e8: its three values, 2e-9 each) */
+#define EDGE_MARGIN 1e-9
+
+/* collisions(ids, x, y, u, v, last_v, last_u, max_y, seen, last_sample, last_x, path_x,
+ *            sample, length_x, near_bed, stokes_per_speed, angle_bins_per_degree,
+ *            stokes_edges, impact_hist, rebound_hist, stokes_hist, hits)
+ *     -> (n_hits, deferred, hop_sum, n_hops, hop_max, length_sum, n_lengths)
+ *
+ * The loop of statistics.ParticleStatistics._collisions over one sample of n grains (ids:
+ * intp, unique, inside the per-id tracker arrays last_v, last_u, max_y, last_x, path_x
+ * (float64), seen (bool), last_sample (int64), which it updates). A grain is seen when it was
+ * in the previous sample; a seen grain near the bed whose v turned from negative to positive
+ * hit the bed: its (last u, last v, u, v) go into hits (4, n) columns [0, n_hits) in grain
+ * order, its impact and rebound angles (degrees(atan2(-v_in, |u_in|)), degrees(atan2(v, |u|)),
+ * in bins of 1 / angle_bins_per_degree, 90 in the last) and log10 St (clipped to the edges)
+ * into the three histograms; its hop height (if finite and positive) and hop length (if
+ * finite) are summed (numpy's pairwise sum, grain order). When an angle or log10 St lies
+ * within EDGE_MARGIN of an inner bin edge, no histogram is touched (deferred = 1): the caller
+ * bins the hits with numpy. Duplicate ids are refused (ValueError, the tracker unchanged):
+ * numpy's fancy assignment would keep the last one's row, this loop would chain them. */
+static PyObject *collisions(PyObject *self, PyObject *args)
+{
+    Py_buffer ids, x, y, u, v, last_v, last_u, max_y, seen, last_sample, last_x, path_x, edges, impact, rebound,
+        stokes, hits;
+    long long sample;
+    double length_x, near_bed, stokes_per_speed, per_degree;
+    PyObject *result = NULL;
+    char *scratch = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*w*w*w*w*w*w*w*Lddddy*w*w*w*w*", &ids, &x, &y, &u, &v, &last_v, &last_u,
+                          &max_y, &seen, &last_sample, &last_x, &path_x, &sample, &length_x, &near_bed,
+                          &stokes_per_speed, &per_degree, &edges, &impact, &rebound, &stokes, &hits))
+        return NULL;
+    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = last_v.len / 8;
+    Py_ssize_t n_angle = impact.len / 8, n_stokes = stokes.len / 8;
+    if (check_size(&ids, n, sizeof(Py_ssize_t), "ids") || check_size(&x, n, 8, "x") || check_size(&y, n, 8, "y")
+            || check_size(&u, n, 8, "u") || check_size(&v, n, 8, "v") || check_size(&last_u, size, 8, "last_u")
+            || check_size(&max_y, size, 8, "max_y") || check_size(&seen, size, 1, "seen")
+            || check_size(&last_sample, size, 8, "last_sample") || check_size(&last_x, size, 8, "last_x")
+            || check_size(&path_x, size, 8, "path_x") || check_size(&rebound, n_angle, 8, "rebound_hist")
+            || check_size(&edges, n_stokes + 1, 8, "stokes_edges") || check_size(&hits, 4 * n, 8, "hits"))
+        goto done;
+    if (n_angle < 1 || n_stokes < 1) {
+        PyErr_SetString(PyExc_ValueError, "collisions: a histogram of no bins");
+        goto done;
+    }
+    const Py_ssize_t *id = ids.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (id[p] < 0 || id[p] >= size) {
+            PyErr_SetString(PyExc_IndexError, "collisions: an id lies outside the tracker arrays");
+            goto done;
+        }
+    }
+    /* per grain: its last sample before this one, its hop height and length, its three bins */
+    scratch = PyMem_Malloc((size_t)n * (sizeof(long long) + 2 * sizeof(double) + 3 * sizeof(Py_ssize_t)) + 1);
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    long long *before = (long long *)scratch, *ls = last_sample.buf;
+    double *hops = (double *)(before + n), *lengths = hops + n;
+    Py_ssize_t *bins = (Py_ssize_t *)(lengths + n);
+    /* the ids' last samples, each set to this one: a duplicate finds it set (all are undone) */
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (ls[id[p]] == sample) {
+            for (Py_ssize_t q = 0; q < p; q++)
+                ls[id[q]] = before[q];
+            PyErr_SetString(PyExc_ValueError, "collisions: an id appears twice in the sample");
+            goto done;
+        }
+        before[p] = ls[id[p]];
+        ls[id[p]] = sample;
+    }
+    const double *xp = x.buf, *yp = y.buf, *up = u.buf, *vp = v.buf;
+    double *lv = last_v.buf, *lu = last_u.buf, *my = max_y.buf, *lx = last_x.buf, *path = path_x.buf;
+    unsigned char *sn = seen.buf;
+    double *u_in = hits.buf, *v_in = u_in + n, *u_out = v_in + n, *v_out = u_out + n;
+    Py_ssize_t n_hits = 0, n_hops = 0, n_lengths = 0;
+    double hop_max = 0.0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        Py_ssize_t i = id[p];
+        double yy = yp[p], vv = vp[p], top = my[i], walked = path[i];
+        int was = sn[i] && before[p] == sample - 1;
+        if (!was) {  /* new here (or back after a gap): its hop is unknown */
+            top = -INFINITY;
+            walked = NAN;
+        } else {  /* the streamwise step since the last sample, the periodic jump of x undone */
+            double step = xp[p] - lx[i];
+            step -= length_x * rint(step / length_x);
+            walked += step;
+        }
+        if (was && lv[i] < 0.0 && vv > 0.0 && yy < near_bed) {
+            u_in[n_hits] = lu[i];
+            v_in[n_hits] = lv[i];
+            u_out[n_hits] = up[p];
+            v_out[n_hits] = vv;
+            n_hits++;
+            double hop = top - yy;
+            if (isfinite(hop) && hop > 0.0) {
+                hop_max = n_hops ? (hop > hop_max ? hop : hop_max) : hop;
+                hops[n_hops++] = hop;
+            }
+            if (isfinite(walked))
+                lengths[n_lengths++] = walked;
+            top = yy;
+            walked = 0.0;
+        }
+        my[i] = np_max(top, yy);
+        path[i] = walked;
+        lv[i] = vv;
+        lu[i] = up[p];
+        lx[i] = xp[p];
+        sn[i] = 1;
+    }
+    int deferred = 0;
+    const double *e = edges.buf;
+    for (Py_ssize_t k = 0; k < n_hits; k++) {
+        double angles[2] = {atan2(-v_in[k], fabs(u_in[k])) * (180.0 / Py_MATH_PI),
+                            atan2(v_out[k], fabs(u_out[k])) * (180.0 / Py_MATH_PI)};
+        for (int a = 0; a < 2; a++) {
+            double t = angles[a] * per_degree, edge = nearbyint(t);
+            if (!(t >= 0.0)) {  /* numpy's bincount refuses it too */
+                PyErr_SetString(PyExc_ValueError, "collisions: the angle of a bed collision is not a number");
+                goto done;
+            }
+            Py_ssize_t b = (Py_ssize_t)t;
+            bins[3 * k + a] = b < n_angle - 1 ? b : n_angle - 1;
+            if (edge >= 1.0 && edge <= (double)(n_angle - 1) && fabs(t - edge) <= EDGE_MARGIN)
+                deferred = 1;
+        }
+        double st = log10(np_max(stokes_per_speed * -v_in[k], 1e-300));
+        st = np_min(np_max(st, e[0]), e[n_stokes]);
+        Py_ssize_t b = last_below(e, n_stokes + 1, st);
+        b = b < n_stokes - 1 ? b : n_stokes - 1;
+        bins[3 * k + 2] = b;
+        double width = e[b + 1] - e[b];
+        if ((b > 0 && st - e[b] <= EDGE_MARGIN * width) || (b < n_stokes - 1 && e[b + 1] - st <= EDGE_MARGIN * width))
+            deferred = 1;
+    }
+    if (!deferred) {
+        double *ih = impact.buf, *rh = rebound.buf, *sh = stokes.buf;
+        for (Py_ssize_t k = 0; k < n_hits; k++) {  /* integer counts: exact */
+            ih[bins[3 * k]] += 1.0;
+            rh[bins[3 * k + 1]] += 1.0;
+            sh[bins[3 * k + 2]] += 1.0;
+        }
+    }
+    result = Py_BuildValue("nidnddn", n_hits, deferred, numpy_sum(hops, n_hops), n_hops, hop_max,
+                           numpy_sum(lengths, n_lengths), n_lengths);
+done:
+    PyMem_Free(scratch);
+    PyBuffer_Release(&ids);
+    PyBuffer_Release(&x);
+    PyBuffer_Release(&y);
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&last_v);
+    PyBuffer_Release(&last_u);
+    PyBuffer_Release(&max_y);
+    PyBuffer_Release(&seen);
+    PyBuffer_Release(&last_sample);
+    PyBuffer_Release(&last_x);
+    PyBuffer_Release(&path_x);
+    PyBuffer_Release(&edges);
+    PyBuffer_Release(&impact);
+    PyBuffer_Release(&rebound);
+    PyBuffer_Release(&stokes);
+    PyBuffer_Release(&hits);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -514,6 +794,8 @@ static PyMethodDef methods[] = {
     {"drag_coefficient", drag_coefficient, METH_VARARGS, "drag.drag_coefficient"},
     {"fluctuations", fluctuations, METH_VARARGS, "dispersion.EddyDispersion.sample after its draws"},
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
+    {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
+    {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
     {NULL, NULL, 0, NULL},
 };
 

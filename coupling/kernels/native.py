@@ -1,4 +1,4 @@
-"""Which loops the exchange kernels run: compiled (``_native``, C) or numpy.
+"""Which loops the exchange kernels and the statistics run: compiled (``_native``, C) or numpy.
 
 The kernels of ``exchange`` and ``drag`` are written in numpy, and that is their definition.
 For the intervals of a few hundred grains that most cases have, numpy's cost per call, not
@@ -8,8 +8,10 @@ operations in the same order (``_native.c`` says where the C library's log, exp 
 differ from numpy's in the last bit). The kernels call them where they apply: the
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
 stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
-fluctuations (``dispersion.EddyDispersion.sample``, after its draws) and the non-drag force
-estimate (``coupling.coupler.grains.NonDragForces.estimate``).
+fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
+estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
+particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
+bins, the hop tracker and the bed collisions; numpy's results to the bit).
 
 The extension is built by ``pip install`` when a C compiler and the Python headers are there
 (``setup.py``, optional); without it every kernel runs its numpy loop, with the same results
@@ -160,3 +162,52 @@ def drag_coefficient(u_rel: np.ndarray, law: str, scale: float, diameter: float,
     _native.drag_coefficient(u_rel, u_rel.shape[1], LAW_CODES[law], scale, diameter, c_d_infinity, viscosity,
                              alpha, out)
     return out
+
+
+def _refuse_other_dtypes(kernel: str, arrays: dict, dtype) -> None:
+    """TypeError unless every array of ``arrays`` (name: array) is C-contiguous of ``dtype``
+    (the compiled loop writes into them)."""
+    for name, a in arrays.items():
+        if a.dtype != dtype or not a.flags.c_contiguous:
+            raise TypeError(f"{kernel}: {name} must be contiguous {np.dtype(dtype).name}, not {a.dtype}"
+                            f"{'' if a.flags.c_contiguous else ' (not contiguous)'}")
+
+
+def profiles(y: np.ndarray, u: np.ndarray, v: np.ndarray, y_low: float, inv_bin_width: float, moving_speed: float,
+             count: np.ndarray, sum_u: np.ndarray, sum_v: np.ndarray) -> tuple[float, int]:
+    """The profile bins of ``statistics.ParticleStatistics.record``: the grains at heights ``y``
+    counted into ``count`` and their ``u`` and ``v`` summed into ``sum_u`` and ``sum_v`` (float64,
+    in place); returns the sum of the u of the moving grains (speed above ``moving_speed``) and
+    their number."""
+    _refuse_other_dtypes("profiles", {"count": count, "sum_u": sum_u, "sum_v": sum_v}, np.float64)
+    contiguous = np.ascontiguousarray
+    return _native.profiles(contiguous(y, dtype=float), contiguous(u, dtype=float), contiguous(v, dtype=float),
+                            float(y_low), float(inv_bin_width), float(moving_speed), count, sum_u, sum_v)
+
+
+def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: np.ndarray, tracker, sample: int,
+               length_x: float, near_bed: float, stokes_per_speed: float, angle_bins_per_degree: float,
+               stokes_edges: np.ndarray, impact_hist: np.ndarray, rebound_hist: np.ndarray,
+               stokes_hist: np.ndarray) -> tuple:
+    """The loop of ``statistics.ParticleStatistics._collisions`` over the grains ``ids`` (unique,
+    inside the ``tracker``'s arrays, a ``statistics.HopTracker``), which it updates with the
+    histograms (float64, in place). Returns ``(hits, deferred, hop_sum, n_hops, hop_max,
+    length_sum, n_lengths)``: ``hits`` (4, n_hits) the last u and v and the u and v of the grains
+    that hit the bed; ``deferred`` True when one of their angles or log10 St lies within 1e-9 bins
+    of a bin edge, where the C library's atan2 and log10 may choose another bin than numpy's: the
+    histograms are then left for the caller to fill with numpy's."""
+    t = tracker
+    _refuse_other_dtypes("collisions", {"last_v": t.last_v, "last_u": t.last_u, "max_y": t.max_y,
+                                        "last_x": t.last_x, "path_x": t.path_x, "impact_hist": impact_hist,
+                                        "rebound_hist": rebound_hist, "stokes_hist": stokes_hist}, np.float64)
+    _refuse_other_dtypes("collisions", {"seen": t.seen}, np.bool_)
+    _refuse_other_dtypes("collisions", {"last_sample": t.last_sample}, np.int64)
+    contiguous = np.ascontiguousarray
+    hits = np.empty((4, ids.size))
+    n_hits, deferred, *sums = _native.collisions(
+        contiguous(ids, dtype=np.intp), contiguous(x, dtype=float), contiguous(y, dtype=float),
+        contiguous(u, dtype=float), contiguous(v, dtype=float), t.last_v, t.last_u, t.max_y, t.seen, t.last_sample,
+        t.last_x, t.path_x, int(sample), float(length_x), float(near_bed), float(stokes_per_speed),
+        float(angle_bins_per_degree), contiguous(stokes_edges, dtype=float), impact_hist, rebound_hist, stokes_hist,
+        hits)
+    return (hits[:, :n_hits], bool(deferred), *sums)
