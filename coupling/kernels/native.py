@@ -164,13 +164,22 @@ def drag_coefficient(u_rel: np.ndarray, law: str, scale: float, diameter: float,
     return out
 
 
-def _refuse_other_dtypes(kernel: str, arrays: dict, dtype) -> None:
-    """TypeError unless every array of ``arrays`` (name: array) is C-contiguous of ``dtype``
-    (the compiled loop writes into them)."""
-    for name, a in arrays.items():
+def _refuse_other_dtypes(kernel: str, names: tuple, arrays: list, dtypes: list) -> None:
+    """TypeError unless each of ``arrays`` (called ``names``) is C-contiguous of its dtype in
+    ``dtypes`` (the compiled loop writes into them)."""
+    if [a.dtype for a in arrays] == dtypes and all([a.flags.c_contiguous for a in arrays]):
+        return
+    for name, a, dtype in zip(names, arrays, dtypes):
         if a.dtype != dtype or not a.flags.c_contiguous:
-            raise TypeError(f"{kernel}: {name} must be contiguous {np.dtype(dtype).name}, not {a.dtype}"
+            raise TypeError(f"{kernel}: {name} must be contiguous {dtype.name}, not {a.dtype}"
                             f"{'' if a.flags.c_contiguous else ' (not contiguous)'}")
+
+
+_FLOAT64 = np.dtype(np.float64)
+_PROFILES = ("count", "sum_u", "sum_v")
+_COLLISIONS = ("last_v", "last_u", "max_y", "seen", "last_sample", "last_x", "path_x", "impact_hist", "rebound_hist",
+               "stokes_hist")
+_COLLISIONS_DTYPES = [_FLOAT64] * 3 + [np.dtype(np.bool_), np.dtype(np.int64)] + [_FLOAT64] * 5
 
 
 def profiles(y: np.ndarray, u: np.ndarray, v: np.ndarray, y_low: float, inv_bin_width: float, moving_speed: float,
@@ -179,7 +188,7 @@ def profiles(y: np.ndarray, u: np.ndarray, v: np.ndarray, y_low: float, inv_bin_
     counted into ``count`` and their ``u`` and ``v`` summed into ``sum_u`` and ``sum_v`` (float64,
     in place); returns the sum of the u of the moving grains (speed above ``moving_speed``) and
     their number."""
-    _refuse_other_dtypes("profiles", {"count": count, "sum_u": sum_u, "sum_v": sum_v}, np.float64)
+    _refuse_other_dtypes("profiles", _PROFILES, [count, sum_u, sum_v], [_FLOAT64] * 3)
     contiguous = np.ascontiguousarray
     return _native.profiles(contiguous(y, dtype=float), contiguous(u, dtype=float), contiguous(v, dtype=float),
                             float(y_low), float(inv_bin_width), float(moving_speed), count, sum_u, sum_v)
@@ -197,11 +206,9 @@ def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: 
     of a bin edge, where the C library's atan2 and log10 may choose another bin than numpy's: the
     histograms are then left for the caller to fill with numpy's."""
     t = tracker
-    _refuse_other_dtypes("collisions", {"last_v": t.last_v, "last_u": t.last_u, "max_y": t.max_y,
-                                        "last_x": t.last_x, "path_x": t.path_x, "impact_hist": impact_hist,
-                                        "rebound_hist": rebound_hist, "stokes_hist": stokes_hist}, np.float64)
-    _refuse_other_dtypes("collisions", {"seen": t.seen}, np.bool_)
-    _refuse_other_dtypes("collisions", {"last_sample": t.last_sample}, np.int64)
+    _refuse_other_dtypes("collisions", _COLLISIONS, [t.last_v, t.last_u, t.max_y, t.seen, t.last_sample, t.last_x,
+                                                     t.path_x, impact_hist, rebound_hist, stokes_hist],
+                         _COLLISIONS_DTYPES)
     contiguous = np.ascontiguousarray
     hits = np.empty((4, ids.size))
     n_hits, deferred, *sums = _native.collisions(
