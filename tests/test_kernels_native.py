@@ -286,7 +286,10 @@ def test_the_compiled_loops_refuse_what_they_do_not_know():
         module.drag_coefficient(np.ones((2, 3)), 3, 3, 1.0, 0.005, 0.4, 1e-6, None, np.empty(2))
     grid = GRIDS["uniform"]
     stencil = exchange.projection_stencil(grid, np.array([0.01, 0.02]), np.array([0.01, 0.02]), 0.005)
-    assert native.gather(stencil.index, stencil.weight, np.zeros((0, grid.ny))).shape == (0, 2)
+    out = np.empty((0, 2))
+    module.gather(np.ascontiguousarray(stencil.index, dtype=np.intp), np.ascontiguousarray(stencil.weight),
+                  np.zeros((0, grid.ny)), out, 2, 0)  # the compiled loop whatever BEDLOAD_KERNELS says
+    assert out.shape == (0, 2)
 
 
 def test_the_doctor_reports_loops_that_cannot_be_had_instead_of_refusing():
