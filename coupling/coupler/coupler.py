@@ -114,6 +114,9 @@ class _Grains:
     # where the drag samples the fluid [m]: y, or with sheltering the crest for grains below
     # it (the same array object as y when no grain is); its stencil projects the drag
     y_drag: np.ndarray | None = None
+    # the engine's drag hook (nlocal, 3), a view fetched once per interval: valid until the
+    # DEM runs (no engine command comes between reading the grains and writing their drag)
+    hook: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.y_drag is None:
@@ -336,7 +339,7 @@ class Coupler:
         ids = lmp.atom_array("id")[rows]
         x = position[:, 0] % self.case.domain.length_x
         y = position[:, 1] - self.dem.y_origin
-        return _Grains(rows, ids, x, y, position, velocity, self._drag_height(y))
+        return _Grains(rows, ids, x, y, position, velocity, self._drag_height(y), lmp.fix_array("drag"))
 
     def _drag_height(self, y: np.ndarray) -> np.ndarray:
         """Where the drag of grains at heights ``y`` samples the fluid [m]: at the crest for
@@ -345,7 +348,7 @@ class Coupler:
         if not (self.case.bed.sheltering and self.rough_wall):
             return y
         crest = self.roughness_layer[0]
-        return np.maximum(y, crest) if np.any(y < crest) else y
+        return np.maximum(y, crest) if (y < crest).any() else y
 
     def _stencils(self, grains: _Grains):
         """Projection stencils of the grain volume and work (at the grains) and of the drag
@@ -422,7 +425,7 @@ class Coupler:
         target = vel.copy()
         target[:, 0] -= u_f
         target[:, 1] -= v_f
-        previous = self.lmp.fix_array("drag")[grains.rows]  # a copy (indexed by rows)
+        previous = grains.hook[grains.rows]  # a copy (indexed by rows)
         lift = self._shear_lift(grains, at)
         if self.case.coupling.drag_integration == "implicit" and n:
             mass = self.lmp.atom_array("rmass")[grains.rows]
@@ -497,7 +500,7 @@ class Coupler:
         written[:, 1] += drag.lift
         drag.impulse = interval_impulse(written, drag.previous, self.n_steps, self.case.dem.timestep,
                                         self.needs_setup)
-        self.lmp.fix_array("drag")[grains.rows] = written
+        grains.hook[grains.rows] = written
 
     def _record_exchange(self, grains: _Grains, drag: _Drag, seen: np.ndarray) -> None:
         """The momentum exchanged over the interval (the impulse of the drag written for it

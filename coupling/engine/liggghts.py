@@ -216,6 +216,7 @@ class Liggghts:
         self.screen_file = screen_file_of(self.log_file, rank)
         self._screen = None
         self._views: dict = {}  # key -> (block address, rows, view): ``_view``
+        self._globals: dict = {}  # name -> ctypes value at its address: ``extract_global``
         # the engine's own screen (rank 0 only) goes to /dev/null: ``_open_screen`` replaces
         # it (``-screen none`` crashes LIGGGHTS 3.8)
         args = ["liggghts", "-log", str(self.log_file), "-screen", "/dev/null", "-echo", "log"]
@@ -287,6 +288,8 @@ class Liggghts:
         if self.handle:
             self.lib.lammps_close(self.handle)
             self.handle = ctypes.c_void_p()
+            self._globals.clear()
+            self._views.clear()
         if self._screen:
             self._libc.fclose(self._screen)  # LIGGGHTS does not close a single world's screen
             self._screen = None
@@ -320,6 +323,9 @@ class Liggghts:
             except OSError as exc:
                 raise OSError(exc.errno, exc.strerror, str(self.journal_file)) from exc
         encoded = line.encode()
+        if line.split(None, 1)[:1] == ["clear"]:
+            self._globals.clear()  # the objects their addresses point into are deleted
+            self._views.clear()
         if before_call is not None:
             before_call()
         self.lib.lammps_command(self.handle, encoded)
@@ -358,14 +364,27 @@ class Liggghts:
 
     # -- globals -------------------------------------------------------------------
     def extract_global(self, name: str):
-        """A global quantity as a Python number (copy): dt, natoms, nlocal, ntimestep, box bounds."""
-        ctype = _GLOBAL_TYPES.get(name)
-        if ctype is None:
-            raise KeyError(f"extract_global({name!r}): known names are {sorted(_GLOBAL_TYPES)}")
-        ptr = self.lib.lammps_extract_global(self.handle, name.encode())
-        if not ptr:
-            raise KeyError(f"LIGGGHTS does not know the global {name!r}")
-        return ctype.from_address(ptr).value
+        """A global quantity as a Python number (copy): dt, natoms, nlocal, ntimestep, box bounds.
+
+        ``lammps_extract_global`` returns the address of a member of the instance's ``Atom``,
+        ``Update`` or ``Domain`` object (``&atom->nlocal``, ...), which live as long as the
+        instance: the address is asked for once and the value read there at every call (the
+        coupler reads nlocal at each of its per-atom views and the time step every interval;
+        each ``lammps_extract_global`` is a ctypes call). A ``clear`` command deletes and
+        recreates those objects, so ``command`` forgets the addresses then.
+        """
+        value = self._globals.get(name)
+        if value is None:
+            if not self.handle:
+                raise RuntimeError("this LIGGGHTS instance is closed")
+            ctype = _GLOBAL_TYPES.get(name)
+            if ctype is None:
+                raise KeyError(f"extract_global({name!r}): known names are {sorted(_GLOBAL_TYPES)}")
+            ptr = self.lib.lammps_extract_global(self.handle, name.encode())
+            if not ptr:
+                raise KeyError(f"LIGGGHTS does not know the global {name!r}")
+            value = self._globals[name] = ctype.from_address(ptr)
+        return value.value
 
     @property
     def natoms(self) -> int:
