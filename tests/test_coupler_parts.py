@@ -431,3 +431,63 @@ def test_sum_over_ranks_keeps_the_order_of_a_transposed_array():
         summed = ranks.sum(array)
         assert summed.shape == array.shape
         assert np.array_equal(summed, array)
+
+
+# -- fluid fields at the cell centres ----------------------------------------------------------------
+def _bits(a):
+    return np.ascontiguousarray(a, dtype=float).view(np.uint64)
+
+
+@pytest.mark.parametrize("nx, stretching, bed", [(1, 1.0, "rough_wall"), (1, 1.08, "rough_wall"), (3, 1.1, "rough_wall"),
+                                                 (1, 1.0, "no_slip"), (2, 1.05, "no_slip")])
+def test_field_cache_gives_the_fields_of_cfd_diagnostics_to_the_bit(nx, stretching, bed):
+    """The coupler's fluid fields (``fields.FluidFieldCache``: np.gradient's coefficients
+    computed once, U itself as the cell velocity of one column) are those of
+    ``cfd.diagnostics.cell_velocity`` and ``centre_velocity_gradient`` bit for bit, on uniform
+    and stretched grids, over a rough wall and a no-slip bottom in a deposit."""
+    from cfd.config import FlowConfig
+    from cfd.diagnostics import cell_velocity, centre_velocity_gradient
+    from cfd.solver import FlowModel
+    from cfd.state import FlowState
+
+    from coupling.coupler.fields import FluidFieldCache
+
+    y_bottom = 0.0 if bed == "rough_wall" else -0.01
+    grid = Grid(length_x=0.1, nx=nx, depth=0.04, ny=24, stretching=stretching, y_bottom=y_bottom)
+    config = FlowConfig(slope=0.01, depth=0.04, bed=bed)
+    flow = FlowModel(grid, config)
+    rng = np.random.default_rng(nx + int(100 * stretching))
+    V = rng.normal(size=(grid.ny + 1, nx)) * 1e-3 if nx > 1 else np.zeros((grid.ny + 1, 1))
+    V[0] = V[-1] = 0.0
+    flow.set_state(FlowState(U=rng.uniform(-0.1, 0.6, size=(grid.ny, nx)), V=V,
+                             k=rng.uniform(1e-5, 1e-3, size=(grid.ny, nx)),
+                             eps=rng.uniform(1e-5, 1e-2, size=(grid.ny, nx)), P=np.zeros((grid.ny, nx))))
+    C = rng.uniform(0.0, 0.5, size=(grid.ny, nx))
+    kappa = config.constants.kappa
+    fields, names, stack = FluidFieldCache(grid, flow, kappa, bed == "rough_wall").get(C)
+    s = flow.state
+    U_c, V_c = cell_velocity(s.U, s.V)
+    u_star = flow.wall_shear_velocity(U_c[0]) if bed == "rough_wall" else None
+    expected = {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": flow.eddy_viscosity(),
+                "dUdy": centre_velocity_gradient(grid, U_c, u_star, kappa), "C": C}
+    assert names == list(expected)
+    for c, name in enumerate(names):
+        assert np.array_equal(_bits(fields[name]), _bits(expected[name])), name
+        assert np.array_equal(_bits(stack[c]), _bits(expected[name].ravel())), name
+
+
+@pytest.mark.parametrize("spacing", ["uniform", "stretched", "random"])
+def test_centre_gradient_is_numpys_gradient_to_the_bit(spacing):
+    from coupling.coupler.fields import CentreGradient
+
+    rng = np.random.default_rng(7)
+    if spacing == "uniform":  # exactly uniform: numpy takes its scalar-spacing formula
+        y = 0.25 * np.arange(12.0)
+    elif spacing == "stretched":
+        y = np.cumsum(1.07 ** np.arange(12.0))
+    else:
+        y = np.cumsum(rng.uniform(0.1, 2.0, size=12))
+    gradient = CentreGradient(y)
+    assert gradient.uniform == (spacing == "uniform")
+    for f in (rng.normal(size=(12, 1)), rng.normal(size=(12, 5)) * 1e-3, np.zeros((12, 2))):
+        assert np.array_equal(_bits(gradient(f)), _bits(np.gradient(f, y, axis=0)))

@@ -4,9 +4,51 @@ from __future__ import annotations
 
 import numpy as np
 
-from cfd.diagnostics import cell_velocity, centre_velocity_gradient
+from cfd.boundary import wall_velocity_gradient
+from cfd.diagnostics import cell_velocity
 
 from coupling.kernels.exchange import stack_fields
+
+
+class CentreGradient:
+    """d/dy of cell-centred fields, ``np.gradient(f, grid.y_centres, axis=0)`` as
+    ``cfd.diagnostics.centre_velocity_gradient`` takes it: second-order differences inside
+    the column, first-order ones at its ends.
+
+    The coefficients of numpy's formula depend on the grid alone; ``np.gradient`` works them
+    out (a dozen numpy calls) at every call, and this class once, with numpy's own
+    expressions, so that the derivative is the same to the bit (``tests/test_coupler_parts.py``).
+
+    Parameters
+    ----------
+    y_centres : ndarray, shape (ny,)
+        The centres of the cells along y [m] (ny >= 2).
+    """
+
+    def __init__(self, y_centres: np.ndarray):
+        dx = np.diff(np.asarray(y_centres, dtype=float))
+        # numpy's reduction of a uniform spacing to its scalar
+        self.uniform = bool((dx == dx[0]).all())
+        if self.uniform:
+            self.twice_spacing = 2.0 * dx[0]
+        else:
+            dx1, dx2 = dx[0:-1], dx[1:]
+            # out[1:-1] = a f[:-2] + b f[1:-1] + c f[2:], numpy's coefficients
+            self.a = (-(dx2) / (dx1 * (dx1 + dx2)))[:, None]
+            self.b = ((dx2 - dx1) / (dx1 * dx2))[:, None]
+            self.c = (dx1 / (dx2 * (dx1 + dx2)))[:, None]
+        self.first, self.last = dx[0], dx[-1]
+
+    def __call__(self, f: np.ndarray) -> np.ndarray:
+        """df/dy of ``f`` (ny, nx) at the centres [1/m times f's unit], a new array."""
+        out = np.empty_like(f, dtype=float)
+        if self.uniform:
+            out[1:-1] = (f[2:] - f[:-2]) / self.twice_spacing
+        else:
+            out[1:-1] = self.a * f[:-2] + self.b * f[1:-1] + self.c * f[2:]
+        out[0] = (f[1] - f[0]) / self.first
+        out[-1] = (f[-1] - f[-2]) / self.last
+        return out
 
 
 class FluidFieldCache:
@@ -28,6 +70,8 @@ class FluidFieldCache:
         self.flow = flow
         self.kappa = kappa
         self.rough_wall = rough_wall
+        self._gradient = CentreGradient(grid.y_centres)
+        self._y1 = grid.y_centres[0] - grid.y_bottom
         self._key = None
         self._value = None
 
@@ -44,8 +88,17 @@ class FluidFieldCache:
         return self._value
 
     def _compute(self, s, concentration) -> dict[str, np.ndarray]:
-        U_c, V_c = cell_velocity(s.U, s.V)
+        """The fields of ``cfd.diagnostics``: ``cell_velocity``, and ``centre_velocity_gradient``
+        with the wall function's gradient at the first centre of a rough wall."""
+        if self.grid.nx == 1:
+            # one column: the mean 0.5 (U + U) of a cell's two x-faces is U itself, to the bit;
+            # V from its y-faces as cell_velocity takes it
+            U_c, V_c = s.U, 0.5 * (s.V[1:] + s.V[:-1])
+        else:
+            U_c, V_c = cell_velocity(s.U, s.V)
         nu_t = self.flow.eddy_viscosity()
-        u_star = self.flow.wall_shear_velocity(U_c[0]) if self.rough_wall else None
-        dUdy = centre_velocity_gradient(self.grid, U_c, u_star, self.kappa)
+        dUdy = self._gradient(U_c)
+        if self.rough_wall:
+            u_star = self.flow.wall_shear_velocity(U_c[0])
+            dUdy[0] = wall_velocity_gradient(np.abs(u_star), self._y1, self.kappa)
         return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy, "C": concentration}
