@@ -57,31 +57,51 @@ class ColumnBudget:
         self.flow = flow
         self.body_acceleration = body_acceleration
         self.window: dict | None = None
-        self.previous_U = np.array(flow.state.U)
+        self.follow(flow.state)
+
+    def follow(self, state) -> None:
+        """Take ``state`` as the flow state the next fluid step starts from (its U is the old
+        velocity of the step's tendency and wall stress)."""
+        self.previous_U = np.array(state.U)
+        self.previous_state = state
 
     def reset(self, time: float) -> None:
         """Start a new window at ``time`` [s]."""
         self.window = {"n": 0, "body": 0.0, "wall": 0.0, "particles": 0.0, "start": 0.0, "t0": time}
-        self.previous_U = np.array(self.flow.state.U)
+        self.follow(self.flow.state)
 
-    def accumulate(self, applied, concentration: np.ndarray, density: float, time: float) -> None:
+    def accumulate(self, applied, concentration: np.ndarray, density: float, time: float,
+                   wall_drag: tuple | None = None) -> None:
         """Add the terms of the fluid step just taken: ``applied`` the particle force it
         applied (``cfd.state.AppliedExchange``, None in one-way runs), ``concentration`` the
-        solid fraction of the step (a window starts at ``time`` if none has)."""
+        solid fraction of the step (a window starts at ``time`` if none has).
+
+        ``wall_drag``: ``(state, c)``, the wall drag coefficient c the step took from the state
+        it started from (``FlowModel.momentum_terms``, kept per state), when the caller has
+        it; used if that state is the one this budget last followed, else c is computed from
+        the old first-cell velocity, as the fluid computes it.
+        """
         if self.window is None:
             self.reset(time)
         fraction = 1.0 - np.asarray(concentration)
+        # alpha at the x-faces; on one column the mean 0.5 (a + a) of a cell and itself is a, to the bit
+        fraction_u = fraction if self.grid.nx == 1 else to_x_faces(fraction)
         b = self.window
+        dy = self.grid.dy
         U = self.flow.state.U
-        b["start"] += float(np.sum((to_x_faces(fraction) * (U - self.previous_U)).mean(axis=1) * self.grid.dy))
-        b["body"] += self.body_acceleration * float(np.sum(fraction.mean(axis=1) * self.grid.dy))
+        b["start"] += float(np.sum(_x_mean(fraction_u * (U - self.previous_U)) * dy))
+        b["body"] += self.body_acceleration * float(np.sum(_x_mean(fraction) * dy))
         # the wall stress of the step: c(U_1 old) U_1 new at the x-faces, as the fluid applied it
-        U1_old = self.previous_U[0]
-        c_wall = wall_drag_coefficient(U1_old, self.flow.wall_shear_velocity(U1_old))
-        b["wall"] += float(np.mean(to_x_faces(fraction)[0] * c_wall * U[0]))
-        self.previous_U = np.array(U)
+        if wall_drag is not None and wall_drag[0] is self.previous_state:
+            c_wall = wall_drag[1]
+        else:
+            U1_old = self.previous_U[0]
+            c_wall = wall_drag_coefficient(U1_old, self.flow.wall_shear_velocity(U1_old))
+        wall = fraction_u[0] * c_wall * U[0]
+        b["wall"] += float(np.add.reduce(wall) / wall.size)  # np.mean(wall), as numpy computes it
+        self.follow(self.flow.state)
         if applied is not None:
-            b["particles"] += float(np.sum((applied.force_x / density).mean(axis=1) * self.grid.dy))
+            b["particles"] += float(np.sum(_x_mean(applied.force_x / density) * dy))
         b["n"] += 1
 
     def terms(self, time: float) -> dict | None:
@@ -99,3 +119,9 @@ class ColumnBudget:
         return {"body": body, "wall": wall, "particles": particles, "tendency": tendency,
                 "steady_residual": (body - wall + particles) / body,
                 "residual": (body - wall + particles - tendency) / body, "intervals": b["n"]}
+
+
+def _x_mean(cells: np.ndarray) -> np.ndarray:
+    """``cells.mean(axis=1)`` as numpy computes it, the sum along x over nx (without the
+    Python layer of ``ndarray.mean``: the budget takes four means per fluid step)."""
+    return np.add.reduce(cells, axis=1) / cells.shape[1]

@@ -192,6 +192,7 @@ class Coupler:
         self.exchange = Exchange(np.zeros(2), None)
         self.exchange_record = ExchangeRecord()
         self.applied = None
+        self._step_wall_drag = None  # (state, c) of the fluid step in progress: ``_wall_drag``
         self.frozen_volume = self._frozen_volume()
         self.sample: GrainSample | None = None
         # ids of the grains this rank held at the last interval: whose eddies to hand over
@@ -275,6 +276,7 @@ class Coupler:
             work_later = self.worker is not None  # without the worker (MPI): one reduction of all
             a = self._set_fluid_sources(grains, drag, weights, drag_weights, work_later=work_later)
         with self.timings.timer("fluid"):
+            self._step_wall_drag = self._wall_drag()
             flow_step = self.flow.begin_step(self.interval, self.sources)
         with self.timings.timer("exchange"):
             self.applied = applied = flow_step.exchange
@@ -308,15 +310,17 @@ class Coupler:
             with timings.timer("fluid"):
                 flow_step.complete(S_k)
             with timings.timer("exchange"):
-                self.budget.accumulate(flow_step.exchange, self.sources.C, self.case.flow.density, self.time)
+                self.budget.accumulate(flow_step.exchange, self.sources.C, self.case.flow.density, self.time,
+                                       self._step_wall_drag)
         else:
             with timings.timer("exchange"):
                 weights, drag_weights = self._stencils(grains)
                 self._set_fluid_sources(grains, drag, weights, drag_weights)
             with timings.timer("fluid"):
+                wall_drag = self._wall_drag()
                 self.flow.advance(self.interval, self.sources)
             with timings.timer("exchange"):
-                self.budget.accumulate(None, self.sources.C, self.case.flow.density, self.time)
+                self.budget.accumulate(None, self.sources.C, self.case.flow.density, self.time, wall_drag)
         with timings.timer("exchange"):
             self._record_exchange(grains, drag, seen)
             self.field_cache.get(self.concentration)  # for the next interval's interpolation
@@ -327,6 +331,14 @@ class Coupler:
             with timings.timer("hooks"):
                 for hook in self._interval_hooks:
                     hook(self)
+
+    def _wall_drag(self) -> tuple | None:
+        """``(state, c)``: the wall drag coefficient the next fluid step takes from the current
+        state (``FlowModel.momentum_terms``, computed once per state), for the momentum budget
+        of that step (``ColumnBudget.accumulate``); None for the imposed log law."""
+        if not isinstance(self.flow, FlowModel):
+            return None
+        return self.flow.state, self.flow.momentum_terms()[2]
 
     # -- steps 1-3 ----------------------------------------------------------------------
     def _read_grains(self) -> _Grains:
@@ -772,7 +784,7 @@ class Coupler:
                                  None if exchange["fluid"] is None else np.array(exchange["fluid"]),
                                  int(exchange["components"]))
         self.exchange_record.load_state_dict(state["exchange_record"])
-        self.budget.previous_U = np.array(self.flow.state.U)
+        self.budget.follow(self.flow.state)
         self._dem_time0 = float(state["dem_time0"])
         budget = state["budget"]
         if budget is not None:
