@@ -180,6 +180,8 @@ class Coupler:
         self.flow = _make_flow(case, self.grid, self.flow_config, solve=restore is None)
         self.dispersion = EddyDispersion(_dispersion_seed(case.run.seed, self.ranks), case.dispersion)
         self.volumes = self.grid.volumes(case.domain.width)
+        self._minus_volumes = -self.volumes
+        self._rho_volumes = case.flow.density * self.volumes  # rho V_cell [kg], of S_k = work / (rho V_cell)
         self.grain_volume = case.particles.volume
         self.drag_scale = drag_scale(case)
         self.n_steps = case.steps_per_interval
@@ -200,6 +202,7 @@ class Coupler:
         self.held_ids = np.zeros(0, dtype=np.int64)
         self.concentration = np.zeros(shape)
         self.sources = Sources.zeros(self.grid)
+        self._clear_water = Sources.zeros(self.grid)  # the sources of a one-way run (immutable)
         self.field_cache = FluidFieldCache(self.grid, self.flow, self.flow_config.constants.kappa, self.rough_wall)
         self.budget = ColumnBudget(self.grid, self.flow, self.flow_config.gravity * self.flow_config.slope)
         self._dem_time0 = self.lmp.timestep * case.dem.timestep
@@ -424,9 +427,9 @@ class Coupler:
         else:
             mean_u, mean_v = at["U"], at["V"]
         u_mean_rel = np.empty((n, 3))
-        u_mean_rel[:, 0] = mean_u - vel[:, 0]
-        u_mean_rel[:, 1] = mean_v - vel[:, 1]
-        u_mean_rel[:, 2] = -vel[:, 2]
+        np.subtract(mean_u, vel[:, 0], out=u_mean_rel[:, 0])
+        np.subtract(mean_v, vel[:, 1], out=u_mean_rel[:, 1])
+        np.negative(vel[:, 2], out=u_mean_rel[:, 2])
         u_rel = u_mean_rel.copy()
         u_rel[:, 0] += u_f
         u_rel[:, 1] += v_f
@@ -505,10 +508,14 @@ class Coupler:
         """Step 3: the drag F_i = beta_i (U_i - target_i) of the mean fluid velocity ``seen``
         (n, 2), plus the shear lift along y, into the engine's drag hook, and the impulse they
         give over the interval."""
-        fluid = np.zeros((len(grains.ids), 3))
-        fluid[:, :2] = seen
-        drag.force = drag.coefficient[:, None] * (fluid - drag.target) + drag.explicit
-        written = drag.force.copy()
+        force = np.empty((len(grains.ids), 3))
+        # the fluid velocity (seen, 0) less the target (0 - t_z, which is not -t_z for t_z = 0)
+        np.subtract(seen, drag.target[:, :2], out=force[:, :2])
+        np.subtract(0.0, drag.target[:, 2], out=force[:, 2])
+        force *= drag.coefficient[:, None]
+        force += drag.explicit
+        drag.force = force
+        written = force.copy()
         written[:, 1] += drag.lift
         drag.impulse = interval_impulse(written, drag.previous, self.n_steps, self.case.dem.timestep,
                                         self.needs_setup)
@@ -518,9 +525,9 @@ class Coupler:
         """The momentum exchanged over the interval (the impulse of the drag written for it
         against what the fluid equation applied) and the sample of the interval
         (``Coupler.sample``)."""
-        vel = grains.velocity
-        self.sample = GrainSample(grains.ids.copy(), grains.x, grains.y, grains.position[:, 2].copy(),
-                                  vel[:, 0].copy(), vel[:, 1].copy(), vel[:, 2].copy(),
+        u, v, w = grains.velocity.T.copy()  # each component contiguous, in one copy
+        # the grains' arrays are copies of the engine's, and no longer used: the sample takes them
+        self.sample = GrainSample(grains.ids, grains.x, grains.y, grains.position[:, 2].copy(), u, v, w,
                                   drag.shelter * seen[:, 0] + drag.u_f, drag.shelter * seen[:, 1] + drag.v_f,
                                   drag.force)
         particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
@@ -597,58 +604,71 @@ class Coupler:
         """
         n = len(grains.ids)
         two_way = self.fluid_first
-        beta = drag.coefficient if two_way else np.zeros(n)
-        if self.needs_setup:
-            share, half_kick = 1.0, np.zeros((n, 2))
-        else:
-            share, half_kick = (self.n_steps - 0.5) / self.n_steps, drag.previous[:, :2] * (0.5 / self.n_steps)
-        if not two_way:
-            half_kick = np.zeros((n, 2))
         # the 1DV fluid has no V equation: its y-sources (V_p, F_y) are zero, not projected
         two_d = self.grid.nx > 1
-        share_beta = share * beta
-        columns = {"K": share_beta, "pull_x": share_beta * drag.target[:, 0]}
-        if two_d:
-            columns["pull_y"] = share_beta * drag.target[:, 1]
-        # the explicit part of the drag of sheltered grains enters the explicit force
-        columns["kick_x"] = half_kick[:, 0] + (share * drag.explicit[:, 0] if two_way else 0.0)
-        if two_d:
-            # the shear lift of this interval (y only) enters the explicit force besides the half-kick
-            columns["kick_y"] = half_kick[:, 1] + (share * (drag.lift + drag.explicit[:, 1]) if two_way else 0.0)
-        columns["volume"] = np.full(n, self.grain_volume)
+        drag_names = ["K", "pull_x", "pull_y", "kick_x", "kick_y"] if two_d else ["K", "pull_x", "kick_x"]
+        names = drag_names + (["volume"] if work_later else ["volume", "work"])
+        # the per-grain quantities filled in place, one column each: (n, m), as the projection reads them
+        values = np.empty((n, len(names)))
+        column = dict(zip(names, values.T))
+        if two_way:
+            setup = self.needs_setup
+            share = 1.0 if setup else (self.n_steps - 0.5) / self.n_steps
+            K = np.multiply(share, drag.coefficient, out=column["K"])
+            np.multiply(K, drag.target[:, 0], out=column["pull_x"])
+            # the half-kick of the previous drag (none after a setup), and the explicit part of
+            # the drag of sheltered grains
+            kick = column["kick_x"]
+            if setup:
+                kick.fill(0.0)
+            else:
+                np.multiply(drag.previous[:, 0], 0.5 / self.n_steps, out=kick)
+            kick += share * drag.explicit[:, 0]
+            if two_d:
+                np.multiply(K, drag.target[:, 1], out=column["pull_y"])
+                # the shear lift of this interval (y only) enters the explicit force besides the half-kick
+                kick = column["kick_y"]
+                if setup:
+                    kick.fill(0.0)
+                else:
+                    np.multiply(drag.previous[:, 1], 0.5 / self.n_steps, out=kick)
+                kick += share * (drag.lift + drag.explicit[:, 1])
+        else:  # the grains do not act on the fluid: only their volume is projected for C
+            values[:, :len(drag_names)] = 0.0
+        column["volume"].fill(self.grain_volume)
         if not work_later:
-            columns["work"] = self._turbulence_work(drag, n)
-        shape = (self.grid.ny, self.grid.nx, len(columns))
+            column["work"][...] = self._turbulence_work(drag, n)
+        shape = (self.grid.ny, self.grid.nx, len(names))
         if drag_weights is None or drag_weights is weights:
-            projected = weights.project(np.array(list(columns.values())).T)
-        else:
-            names = list(columns)
-            at_grain = [c for c, key in enumerate(names) if key in ("volume", "work")]
-            of_drag = [c for c, key in enumerate(names) if key not in ("volume", "work")]
+            projected = weights.project(values)
+        else:  # the drag terms with the stencil of the drag, the volume and work with the grains'
             projected = np.empty((shape[0] * shape[1], len(names)))
-            projected[:, of_drag] = drag_weights.project(np.column_stack([columns[names[c]] for c in of_drag]))
-            projected[:, at_grain] = weights.project(np.column_stack([columns[names[c]] for c in at_grain]))
+            of_drag = len(drag_names)
+            projected[:, :of_drag] = drag_weights.project(values[:, :of_drag])
+            projected[:, of_drag:] = weights.project(values[:, of_drag:])
         cells = self.ranks.sum(projected.reshape(shape))
         if self.case.coupling.x_average_sources and two_d:
             cells = x_average(cells)
-        cell = {key: cells[..., c] for c, key in enumerate(columns)}
+        cell = {key: cells[..., c] for c, key in enumerate(names)}
         a = self.source_average.weight
         volume = self.source_average.add_volume(cell["volume"], a)
         work = None if work_later else self.source_average.add_work(cell["work"], a)
-        self.concentration = cell_concentration(volume + self.frozen_volume, self.volumes)
         if not two_way:
-            self.sources = Sources.zeros(self.grid)
+            self.concentration = cell_concentration(volume + self.frozen_volume, self.volumes)
+            self.sources = self._clear_water
             return a
         V = self.volumes
-        # the fields filled into one block, in the order of cfd.state.SOURCE_FIELDS
+        # the fields filled into one block, in the order of cfd.state.SOURCE_FIELDS; its C is
+        # the coupler's concentration too
         block = np.zeros((len(SOURCE_FIELDS),) + V.shape)
         F_x, F_y, S_k, C, K, U_p, V_p = block
-        np.divide(-cell["kick_x"], V, out=F_x)
+        self.concentration = cell_concentration(volume + self.frozen_volume, V, out=C)
+        # -kick / V as kick / (-V): the same number (negating either operand negates a quotient, exactly)
+        np.divide(cell["kick_x"], self._minus_volumes, out=F_x)
         if two_d:
-            np.divide(-cell["kick_y"], V, out=F_y)
+            np.divide(cell["kick_y"], self._minus_volumes, out=F_y)
         if not work_later:
-            np.divide(work, self.case.flow.density * V, out=S_k)
-        C[...] = self.concentration
+            np.divide(work, self._rho_volumes, out=S_k)
         np.divide(cell["K"], V, out=K)
         positive = K > 0.0
         np.divide(cell["pull_x"] / V, K, out=U_p, where=positive)
@@ -666,7 +686,7 @@ class Coupler:
         if self.case.coupling.x_average_sources and self.grid.nx > 1:
             cells = x_average(cells)
         work = self.source_average.add_work(cells[..., 0], a)
-        S_k = work / (self.case.flow.density * self.volumes)
+        S_k = work / self._rho_volumes
         self.sources = replace(self.sources, S_k=S_k)
         return self.sources.S_k
 

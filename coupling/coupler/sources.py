@@ -51,8 +51,10 @@ class Exchange:
         if self.fluid is None:
             return None
         c = self.components
-        scale = float(np.max(np.abs(self.particles[:c]))) or 1.0
-        return float(np.max(np.abs(self.particles[:c] + self.fluid[:c]))) / scale
+        # in Python floats: one or two components (the same operations as numpy's on them)
+        particles, fluid = self.particles[:c].tolist(), self.fluid[:c].tolist()
+        scale = _max_abs(particles) or 1.0
+        return _max_abs([p + f for p, f in zip(particles, fluid)]) / scale
 
 
 class ExchangeRecord:
@@ -67,11 +69,12 @@ class ExchangeRecord:
         self.intervals = 0
 
     def add(self, exchange: Exchange) -> None:
-        c = exchange.components
         error = exchange.relative_error
         self.max = error if self.max is None else max(self.max, error)
-        self.sum[:c] += exchange.particles[:c] + exchange.fluid[:c]
-        self.scale[:c] += np.abs(exchange.particles[:c])
+        for i in range(exchange.components):  # one or two: element by element
+            p = float(exchange.particles[i])
+            self.sum[i] += p + float(exchange.fluid[i])
+            self.scale[i] += abs(p)
         self.intervals += 1
 
     @property
@@ -140,6 +143,16 @@ class SourceAverage:
         return self.work
 
 
+def _max_abs(values: list[float]) -> float:
+    """max |v| of a few floats, as ``np.max(np.abs(values))`` gives it (NaN if one is)."""
+    largest = abs(values[0])
+    for value in values[1:]:
+        value = abs(value)
+        if value > largest or value != value:
+            largest = value
+    return largest
+
+
 def x_average(cells: np.ndarray) -> np.ndarray:
     """The mean along x (axis 1) of cell totals (ny, nx, m), broadcast back to (ny, nx, m) (a
     new array): the cells of a layer alike (``coupling.x_average_sources``).
@@ -155,7 +168,9 @@ def x_average(cells: np.ndarray) -> np.ndarray:
     return np.broadcast_to(total[:, None], cells.shape).copy()
 
 
-def cell_concentration(volume: np.ndarray, cell_volumes: np.ndarray) -> np.ndarray:
+def cell_concentration(volume: np.ndarray, cell_volumes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Solid fraction C of the cells from the grain volume in them, capped at random close
-    packing ``cfd.state.MAX_SOLID_FRACTION`` (the one cap of the fluid and the drag law)."""
-    return (volume / cell_volumes).clip(0.0, MAX_SOLID_FRACTION)
+    packing ``cfd.state.MAX_SOLID_FRACTION`` (the one cap of the fluid and the drag law);
+    written into ``out`` when given."""
+    C = np.divide(volume, cell_volumes, out=out)
+    return C.clip(0.0, MAX_SOLID_FRACTION, out=C)
