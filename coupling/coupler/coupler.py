@@ -139,8 +139,7 @@ class _Drag:
     target: np.ndarray       # (n, 3) u_p - u' (+ dt G/m when implicit) [m/s]
     previous: np.ndarray     # (n, 3) drag held over the last interval [N]
     u_mean_rel: np.ndarray   # (n, 3) velocity relative to the mean flow [m/s]
-    u_f: np.ndarray          # (n,) fluctuations seen [m/s]
-    v_f: np.ndarray
+    fluctuation: np.ndarray  # (n, 2) fluctuations (u', v') seen [m/s]
     voidage: np.ndarray | None
     lift: np.ndarray                   # (n,) shear lift along y [N] (zeros unless particles.shear_lift)
     shelter: np.ndarray                # (n,) fraction s_i of the fluid velocity the grain sees [-]
@@ -421,25 +420,26 @@ class Coupler:
         vel = grains.velocity
         n = len(grains.ids)
         shelter = self._shelter(grains.y)
+        fluctuation = np.empty((n, 2))  # (u', v') in one array: the x and y columns go together below
         if shelter is not None:  # the sheltered grains see the fraction s of the fluid velocity
-            u_f, v_f = u_f * shelter, v_f * shelter
+            np.multiply(u_f, shelter, out=fluctuation[:, 0])
+            np.multiply(v_f, shelter, out=fluctuation[:, 1])
             mean_u, mean_v = at_drag["U"] * shelter, at_drag["V"] * shelter
         else:
+            fluctuation[:, 0], fluctuation[:, 1] = u_f, v_f
             mean_u, mean_v = at["U"], at["V"]
         u_mean_rel = np.empty((n, 3))
         np.subtract(mean_u, vel[:, 0], out=u_mean_rel[:, 0])
         np.subtract(mean_v, vel[:, 1], out=u_mean_rel[:, 1])
         np.negative(vel[:, 2], out=u_mean_rel[:, 2])
         u_rel = u_mean_rel.copy()
-        u_rel[:, 0] += u_f
-        u_rel[:, 1] += v_f
+        u_rel[:, :2] += fluctuation
         voidage = (1.0 - at["C"]).clip(1.0 - MAX_SOLID_FRACTION, 1.0) if p.drag_law == "di_felice" else None
         beta = drag_coefficient(u_rel, p.diameter, flow.density, flow.viscosity, p.drag_law, voidage)
         if self.drag_scale != 1.0:
             beta *= self.drag_scale
         target = vel.copy()
-        target[:, 0] -= u_f
-        target[:, 1] -= v_f
+        target[:, :2] -= fluctuation
         previous = grains.hook[grains.rows]  # a copy (indexed by rows)
         lift = self._shear_lift(grains, at)
         if self.case.coupling.drag_integration == "implicit" and n:
@@ -455,7 +455,7 @@ class Coupler:
             shelter, explicit = np.ones(n), np.zeros((n, 3))
         else:
             beta, explicit = sheltered_drag(beta, target, shelter)
-        return _Drag(beta, target, previous, u_mean_rel, u_f, v_f, voidage, lift, shelter, explicit)
+        return _Drag(beta, target, previous, u_mean_rel, fluctuation, voidage, lift, shelter, explicit)
 
     def _shelter(self, y: np.ndarray) -> np.ndarray | None:
         """The fraction s of the fluid velocity at the crest (the mean flow, sampled there:
@@ -526,10 +526,12 @@ class Coupler:
         against what the fluid equation applied) and the sample of the interval
         (``Coupler.sample``)."""
         u, v, w = grains.velocity.T.copy()  # each component contiguous, in one copy
+        fluid = seen * drag.shelter[:, None]
+        fluid += drag.fluctuation
+        fluid_u, fluid_v = fluid.T.copy()
         # the grains' arrays are copies of the engine's, and no longer used: the sample takes them
         self.sample = GrainSample(grains.ids, grains.x, grains.y, grains.position[:, 2].copy(), u, v, w,
-                                  drag.shelter * seen[:, 0] + drag.u_f, drag.shelter * seen[:, 1] + drag.v_f,
-                                  drag.force)
+                                  fluid_u, fluid_v, drag.force)
         particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
         if self.fluid_first:
             components = 2 if self.grid.nx > 1 else 1  # the 1DV fluid has no V equation
@@ -574,7 +576,7 @@ class Coupler:
         if not (self.case.coupling.two_way and self.case.dispersion.enabled and n):
             return np.zeros(n)
         p, flow = self.case.particles, self.case.flow
-        work = particle_turbulence_source(drag.u_mean_rel[:, :2], np.column_stack([drag.u_f, drag.v_f]),
+        work = particle_turbulence_source(drag.u_mean_rel[:, :2], drag.fluctuation,
                                           p.diameter, flow.density, flow.viscosity, p.drag_law, drag.voidage)
         return work * self.drag_scale if self.drag_scale != 1.0 else work
 

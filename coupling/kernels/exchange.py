@@ -802,7 +802,8 @@ def sheltered_drag(coefficient: np.ndarray, target: np.ndarray, shelter: np.ndar
     """
     coefficient = np.asarray(coefficient, dtype=float)
     shelter = np.asarray(shelter, dtype=float)
-    if shelter.shape != coefficient.shape or not np.all((shelter >= 0.0) & (shelter <= 1.0)):
+    # (the least and the largest s: NaN in either fails)
+    if shelter.shape != coefficient.shape or (shelter.size and not (shelter.min() >= 0.0 and shelter.max() <= 1.0)):
         raise ValueError(f"shelter must have the shape {coefficient.shape} of the coefficients and lie in [0, 1]")
     explicit = -(coefficient * (1.0 - shelter))[:, None] * np.asarray(target, dtype=float)
     return coefficient * shelter, explicit
