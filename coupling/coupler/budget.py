@@ -89,8 +89,8 @@ class ColumnBudget:
         b = self.window
         dy = self.grid.dy
         U = self.flow.state.U
-        b["start"] += float(np.sum(_x_mean(fraction_u * (U - self.previous_U)) * dy))
-        b["body"] += self.body_acceleration * float(np.sum(_x_mean(fraction) * dy))
+        b["start"] += float((_x_mean(fraction_u * (U - self.previous_U)) * dy).sum())
+        b["body"] += self.body_acceleration * float((_x_mean(fraction) * dy).sum())
         # the wall stress of the step: c(U_1 old) U_1 new at the x-faces, as the fluid applied it
         if wall_drag is not None and wall_drag[0] is self.previous_state:
             c_wall = wall_drag[1]
@@ -101,7 +101,7 @@ class ColumnBudget:
         b["wall"] += float(np.add.reduce(wall) / wall.size)  # np.mean(wall), as numpy computes it
         self.follow(self.flow.state)
         if applied is not None:
-            b["particles"] += float(np.sum(_x_mean(applied.force_x / density) * dy))
+            b["particles"] += float((_x_mean(applied.force_x / density) * dy).sum())
         b["n"] += 1
 
     def terms(self, time: float) -> dict | None:

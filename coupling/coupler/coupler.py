@@ -346,7 +346,7 @@ class Coupler:
     def _read_grains(self) -> _Grains:
         """Step 1: the mobile grains of this rank, in engine and fluid coordinates."""
         lmp = self.lmp
-        rows = np.flatnonzero(lmp.atom_array("type") == MOBILE_TYPE)
+        rows = (lmp.atom_array("type") == MOBILE_TYPE).nonzero()[0]
         self.grain_count.observe(self.ranks.total(len(rows)), self.time)
         position = lmp.atom_array("x")[rows]
         velocity = lmp.atom_array("v")[rows]
