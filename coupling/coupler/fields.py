@@ -7,7 +7,8 @@ import numpy as np
 from cfd.boundary import wall_velocity_gradient
 from cfd.diagnostics import cell_velocity
 
-from coupling.kernels.exchange import stack_fields
+#: The fields, in the order of their stack.
+FIELD_NAMES = ("U", "V", "k", "eps", "nu_t", "dUdy", "C")
 
 
 class CentreGradient:
@@ -39,9 +40,11 @@ class CentreGradient:
             self.c = (dx1 / (dx2 * (dx1 + dx2)))[:, None]
         self.first, self.last = dx[0], dx[-1]
 
-    def __call__(self, f: np.ndarray) -> np.ndarray:
-        """df/dy of ``f`` (ny, nx) at the centres [1/m times f's unit], a new array."""
-        out = np.empty_like(f, dtype=float)
+    def __call__(self, f: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """df/dy of ``f`` (ny, nx) at the centres [1/m times f's unit], into ``out`` (a new
+        array if not given)."""
+        if out is None:
+            out = np.empty_like(f, dtype=float)
         if self.uniform:
             out[1:-1] = (f[2:] - f[:-2]) / self.twice_spacing
         else:
@@ -76,29 +79,40 @@ class FluidFieldCache:
         self._value = None
 
     def get(self, concentration: np.ndarray) -> tuple[dict, list[str], np.ndarray]:
-        """The fields, their names and their stack (m, ny * nx; read-only)."""
+        """The fields, their names and their stack (m, ny * nx; read-only; the fields are
+        views of its rows)."""
         s = self.flow.state
         if self._key is not None and self._key[0] is s and self._key[1] is concentration:
             return self._value
-        fields = self._compute(s, concentration)
-        names, stack = stack_fields(self.grid, fields)
+        names = list(FIELD_NAMES)
+        stack = np.empty((len(names), self.grid.ny * self.grid.nx))
+        self._compute(s, concentration, dict(zip(names, stack.reshape(len(names), self.grid.ny, self.grid.nx))))
         stack.setflags(write=False)
+        fields = dict(zip(names, stack.reshape(len(names), self.grid.ny, self.grid.nx)))  # read-only views
         self._key = (s, concentration)
         self._value = (fields, names, stack)
         return self._value
 
-    def _compute(self, s, concentration) -> dict[str, np.ndarray]:
-        """The fields of ``cfd.diagnostics``: ``cell_velocity``, and ``centre_velocity_gradient``
-        with the wall function's gradient at the first centre of a rough wall."""
+    def _compute(self, s, concentration, out: dict[str, np.ndarray]) -> None:
+        """The fields of ``cfd.diagnostics`` into the arrays ``out`` (ny, nx): ``cell_velocity``,
+        and ``centre_velocity_gradient`` with the wall function's gradient at the first centre
+        of a rough wall."""
         if self.grid.nx == 1:
             # one column: the mean 0.5 (U + U) of a cell's two x-faces is U itself, to the bit;
-            # V from its y-faces as cell_velocity takes it
-            U_c, V_c = s.U, 0.5 * (s.V[1:] + s.V[:-1])
+            # V from its y-faces as cell_velocity takes it, 0.5 (V_j+1 + V_j)
+            U_c = s.U
+            np.copyto(out["U"], U_c)
+            V_c = np.add(s.V[1:], s.V[:-1], out=out["V"])
+            V_c *= 0.5
         else:
             U_c, V_c = cell_velocity(s.U, s.V)
-        nu_t = self.flow.eddy_viscosity()
-        dUdy = self._gradient(U_c)
+            np.copyto(out["U"], U_c)
+            np.copyto(out["V"], V_c)
+        np.copyto(out["k"], s.k)
+        np.copyto(out["eps"], s.eps)
+        np.copyto(out["nu_t"], self.flow.eddy_viscosity())
+        dUdy = self._gradient(U_c, out=out["dUdy"])
         if self.rough_wall:
             u_star = self.flow.wall_shear_velocity(U_c[0])
             dUdy[0] = wall_velocity_gradient(np.abs(u_star), self._y1, self.kappa)
-        return {"U": U_c, "V": V_c, "k": s.k, "eps": s.eps, "nu_t": nu_t, "dUdy": dUdy, "C": concentration}
+        np.copyto(out["C"], concentration)
