@@ -367,3 +367,19 @@ def test_engine_accepts_moduli_outside_its_si_defaults(lmp, youngs_modulus):
     bed.run(10000)  # 2 ms: a Hertz contact lasts 0.9 ms at 1 MPa and 10 us at 70 GPa here
     v_y = lmp.atom_array("v")[rows_by_id(lmp, [gid])[0], 1]
     assert v_y > 0.0, f"the grain did not rebound (v_y = {v_y} m/s)"
+
+
+def test_globals_follow_the_engine_and_clear_forgets_their_addresses(lmp):
+    """``extract_global`` reads each global at the address LIGGGHTS gave once: the values
+    follow runs and atom creation, and after ``clear`` (which deletes and recreates the
+    objects they live in) they are those of the new, empty instance."""
+    bed = small_bed(lmp)
+    n = lmp.nlocal
+    assert n == lmp.natoms == len(lmp.atom_array("id")) > 0
+    step = lmp.timestep
+    bed.run(3, setup=True)
+    assert lmp.timestep == step + 3
+    new_grain(bed, [0.02, bed.y_origin + 0.02, 0.015])
+    assert lmp.nlocal == n + 1 == len(lmp.atom_array("id"))
+    lmp.command("clear")
+    assert lmp.nlocal == 0 and lmp.timestep == 0
