@@ -17,7 +17,9 @@ import logging
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy import stats
 
 from coupling.config.case import case_from_dict, load_case
 from coupling.config.sediment import (GLASS_DRY_RESTITUTION, IMMERSED_GLASS_FRICTION, immersed_restitution,
@@ -183,12 +185,17 @@ def test_reference_preset_runs_bit_for_bit_as_its_settings_written_out(tmp_path)
 def test_reference_preset_reproduces_the_reference_model_of_the_code_before(tmp_path):
     """S1 shortened as ``tests/test_regression.py`` shortens it (1 s spin-up, 2 s measured,
     seed 1) with ``preset = "reference"``, against the same model as the code of commit
-    b83d5c9 ran it before the preset existed (``streamwise_gravity = false``; 4 seeds in
-    ``tests/reference/S1_reference_preset.json``, bound 3.56 x their spread, the 95 %
-    prediction interval of one run). About 80 s. On the same code both give the same numbers to
-    the last digit (U_mean 1.026090804, q_s 5.596859805e-4). Without the preset (the default
-    physics) the same run gives U_mean 1.0371 (bound 0.0038) and q_s 6.03e-4 (bound 2.7e-5)
-    and fails."""
+    b83d5c9 ran it before the preset existed (``streamwise_gravity = false``; 8 seeds in
+    ``tests/reference/S1_reference_preset.json``): each of the 7 numbers within the
+    prediction interval of one new run about the mean of the 8, at the level that gives the 7
+    comparisons 95 % together (Sidak; 3.96 x their spread, the rule of
+    ``tests/test_regression.py``). About 20-80 s. On the same code seed 1 gives the same numbers
+    as then to the last digit (U_mean 1.026090804, q_s 5.596859805e-4; run again 2026-12-21).
+    With 4 seeds and against the seed-1 run alone (the rule until 2026-12-21) the bound was
+    0.0038 in U_mean where the 8 seeds spread by 0.0035: a mere reordering of floating-point
+    work (the compiled fluid step) put U_mean 0.0062 from seed 1's and failed. Without the
+    preset (the default physics; 2026-12-21) the same run gives U_mean 1.0876, 4.3 bounds from
+    the mean, and 6 of the 7 numbers outside: it fails."""
     from coupling.driver.run import Run
     from tests.test_regression import QUANTITIES, shortened_case
 
@@ -197,9 +204,14 @@ def test_reference_preset_reproduces_the_reference_model_of_the_code_before(tmp_
     case = shortened_case("S1", 1).replace(physics={"preset": "reference"})
     summary = Run(case, tmp_path / "S1", progress=False).execute()
     assert summary["stop_reason"] == "stop_time" and summary["preset"] == "reference"
+    assert reference["seeds"] == list(range(1, 9)) and len(reference["quantities"]) == len(QUANTITIES)
+    level = 0.95 ** (1.0 / len(QUANTITIES))
+    factor = stats.t.ppf(0.5 + 0.5 * level, len(reference["seeds"]) - 1) * math.sqrt(1.0 + 1.0 / len(reference["seeds"]))
     outside = {}
     for key in QUANTITIES:
         q = reference["quantities"][key]
-        if abs(float(summary[key]) - q["reference"]) > q["bound"]:
-            outside[key] = (summary[key], q["reference"], q["bound"])
+        assert q["mean"] == pytest.approx(np.mean(q["per_seed"]), rel=1e-12), key
+        assert q["bound"] == pytest.approx(factor * np.std(q["per_seed"], ddof=1), rel=1e-12), key
+        if abs(float(summary[key]) - q["mean"]) > q["bound"]:
+            outside[key] = (summary[key], q["mean"], q["bound"])
     assert not outside, outside
