@@ -1,6 +1,9 @@
 """Wall time of one FlowModel.advance step (not a test).
 
-Run: .venv/bin/python benchmarks/bench_cfd.py [--nx 20] [--ny 64] [--steps 500] [--dt 1e-3]
+Run: .venv/bin/python benchmarks/bench_cfd.py [--nx 20] [--ny 64] [--steps 500] [--dt 1e-3] [--loops numpy]
+
+``--loops numpy`` runs the numpy step where the compiled one of ``cfd.native`` would run
+(one column, nx = 1, when it is built).
 """
 
 import argparse
@@ -24,7 +27,10 @@ def main() -> None:
     parser.add_argument("--ny", type=int, default=64)
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--dt", type=float, default=1e-3)
+    parser.add_argument("--loops", choices=("compiled", "numpy"), default="compiled")
     args = parser.parse_args()
+    from cfd import native
+    native.enabled = native.available and args.loops == "compiled"
     depth = 0.0385
     grid = Grid(length_x=0.2, nx=args.nx, depth=depth, ny=args.ny)
     model = FlowModel(grid, FlowConfig(slope=0.03, depth=depth))
@@ -40,7 +46,8 @@ def main() -> None:
         for _ in range(args.steps):
             model.advance(args.dt, src)
         best = min(best, (time.perf_counter() - t0) / args.steps)
-    print(f"nx x ny = {args.nx} x {args.ny}, dt = {args.dt} s: {best * 1e3:.2f} ms per advance step "
+    loops = "compiled" if native.enabled and args.nx == 1 else "numpy"
+    print(f"nx x ny = {args.nx} x {args.ny}, dt = {args.dt} s, {loops} loops: {best * 1e3:.3f} ms per advance step "
           f"(best of 3 x {args.steps}); stable dt {model.stable_time_step():.2e} s")
 
 
