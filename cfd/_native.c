@@ -1,4 +1,4 @@
-/* Compiled loop of the 1DV fluid step's k and eps (cfd/native.py; README "Speed").
+/* Compiled loops of the 1DV fluid step (cfd/native.py; README "Speed").
  *
  *   momentum_1dv   step 1 of solver.FlowModel.begin_step on a grid of one column (nx = 1):
  *                  the momentum predictor with the wall stress and the drag implicit, and

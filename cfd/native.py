@@ -1,11 +1,14 @@
-"""The compiled loop of the 1DV fluid step's k and eps (``cfd._native``, C), and whether it is used.
+"""The compiled loops of the 1DV fluid step (``cfd._native``, C), and whether they are used.
 
-:meth:`cfd.solver.FlowModel._complete_step` is written in numpy, and that is its definition.
-On a grid of one column (nx = 1, the 1DV model of every built-in case) its arrays hold a few
-dozen numbers, and numpy's cost per call sets its time (about 0.7 ms per step for some 150
-operations); ``_native.c`` holds the same loop compiled, with the same floating-point
-operations in the same order (it says where the C library's log and pow may differ from
-numpy's in the last bit). The step calls it when ``enabled`` and nx = 1.
+:class:`cfd.solver.FlowModel`'s step is written in numpy, and that is its definition. On a grid
+of one column (nx = 1, the 1DV model of every built-in case) its arrays hold a few dozen
+numbers, and numpy's cost per call sets its time (0.36-0.37 ms per step in
+``benchmarks/bench_cfd.py --nx 1 --ny 32 --loops numpy``, more right after a DEM run, when the
+interpreter's code and data are out of the caches); ``_native.c`` holds the same loops
+compiled (0.07 ms), with the same floating-point operations in the same order (it says where
+the C library's log and pow may differ from numpy's in the last bit): the momentum predictor
+(``momentum_1dv``), the momentum terms of a state (``momentum_terms_1dv``) and k and eps
+(``complete_1dv``). The step calls them when ``enabled`` and nx = 1.
 
 The extension is built by ``pip install`` with bedload's other compiled loops (``setup.py``,
 optional). ``enabled`` is True when it is built; ``coupling.kernels.native`` sets it with its
