@@ -40,7 +40,7 @@ static inline double np_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 
 
 /* the scalars of complete_1dv, in this order (cfd/native.py: PARAMETERS) */
 enum {
-    P_DT, P_NU, P_C_MU, P_SIGMA_K, P_SIGMA_EPS, P_C1, P_C2, P_C3, P_KAPPA, P_Y1, P_WALL_LOG,
+    P_DT, P_NU, P_SIGMA_K, P_SIGMA_EPS, P_C1, P_C2, P_C3, P_KAPPA, P_Y1, P_WALL_LOG,
     P_BUOYANCY, P_S_C, P_SQRT_C_MU, P_KAPPA_Y1, P_C_MU_34, P_LENGTH_MAX, P_SURFACE_LENGTH,
     P_TOP_HALF_DY, P_K_FLOOR, P_EPS_FLOOR, P_SMOOTH_E, P_SUBLAYER_Y_PLUS, P_SMOOTH_WALL,
     P_DAMPED_SURFACE, P_SMOOTH_ITERATIONS, P_COUNT

@@ -31,7 +31,7 @@ available = _native is not None
 enabled = available
 
 #: The scalars of ``_native.complete_1dv``, in the order of its enum.
-PARAMETERS = ("dt", "nu", "C_mu", "sigma_k", "sigma_eps", "C1", "C2", "C3", "kappa", "y1", "wall_log",
+PARAMETERS = ("dt", "nu", "sigma_k", "sigma_eps", "C1", "C2", "C3", "kappa", "y1", "wall_log",
               "buoyancy", "S_c", "sqrt_C_mu", "kappa_y1", "C_mu_34", "length_max", "surface_length",
               "top_half_dy", "k_floor", "eps_floor", "smooth_E", "sublayer_y_plus", "smooth_wall",
               "damped_surface", "smooth_iterations")

@@ -484,7 +484,7 @@ class FlowModel:
                                    concentration_gradient_coefficients(grid))
         smooth = cfg.bed is not BedCondition.ROUGH_WALL
         parameters = native.parameters({
-            "dt": 0.0, "nu": cfg.viscosity, "C_mu": c.C_mu, "sigma_k": c.sigma_k, "sigma_eps": c.sigma_eps,
+            "dt": 0.0, "nu": cfg.viscosity, "sigma_k": c.sigma_k, "sigma_eps": c.sigma_eps,
             "C1": c.C1, "C2": c.C2, "C3": c.C3, "kappa": c.kappa, "y1": self._y1,
             "wall_log": 0.0 if smooth else np.log(30.0 * self._y1 / cfg.roughness),
             "buoyancy": cfg.relative_density * cfg.gravity * cfg.cos_theta, "S_c": c.S_c,

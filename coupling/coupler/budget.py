@@ -61,8 +61,7 @@ class ColumnBudget:
 
     def follow(self, state) -> None:
         """Take ``state`` as the flow state the next fluid step starts from (its U is the old
-        velocity of the step's tendency and wall stress)."""
-        self.previous_U = np.array(state.U)
+        velocity of the step's tendency and wall stress; a state's arrays never change)."""
         self.previous_state = state
 
     def reset(self, time: float) -> None:
@@ -89,13 +88,13 @@ class ColumnBudget:
         b = self.window
         dy = self.grid.dy
         U = self.flow.state.U
-        b["start"] += float((_x_mean(fraction_u * (U - self.previous_U)) * dy).sum())
+        b["start"] += float((_x_mean(fraction_u * (U - self.previous_state.U)) * dy).sum())
         b["body"] += self.body_acceleration * float((_x_mean(fraction) * dy).sum())
         # the wall stress of the step: c(U_1 old) U_1 new at the x-faces, as the fluid applied it
         if wall_drag is not None and wall_drag[0] is self.previous_state:
             c_wall = wall_drag[1]
         else:
-            U1_old = self.previous_U[0]
+            U1_old = self.previous_state.U[0]
             c_wall = wall_drag_coefficient(U1_old, self.flow.wall_shear_velocity(U1_old))
         wall = fraction_u[0] * c_wall * U[0]
         b["wall"] += float(np.add.reduce(wall) / wall.size)  # np.mean(wall), as numpy computes it

@@ -617,24 +617,23 @@ class Coupler:
             setup = self.needs_setup
             share = 1.0 if setup else (self.n_steps - 0.5) / self.n_steps
             K = np.multiply(share, drag.coefficient, out=column["K"])
-            np.multiply(K, drag.target[:, 0], out=column["pull_x"])
-            # the half-kick of the previous drag (none after a setup), and the explicit part of
-            # the drag of sheltered grains
-            kick = column["kick_x"]
-            if setup:
-                kick.fill(0.0)
-            else:
-                np.multiply(drag.previous[:, 0], 0.5 / self.n_steps, out=kick)
-            kick += share * drag.explicit[:, 0]
-            if two_d:
-                np.multiply(K, drag.target[:, 1], out=column["pull_y"])
-                # the shear lift of this interval (y only) enters the explicit force besides the half-kick
-                kick = column["kick_y"]
+
+            def fill_kick(kick: np.ndarray, component: int, explicit: np.ndarray) -> None:
+                """The half-kick of the previous drag (none after a setup) plus ``share`` times the
+                explicit force of this interval, of one component."""
                 if setup:
                     kick.fill(0.0)
                 else:
-                    np.multiply(drag.previous[:, 1], 0.5 / self.n_steps, out=kick)
-                kick += share * (drag.lift + drag.explicit[:, 1])
+                    np.multiply(drag.previous[:, component], 0.5 / self.n_steps, out=kick)
+                kick += share * explicit
+
+            np.multiply(K, drag.target[:, 0], out=column["pull_x"])
+            # the explicit part of the drag of sheltered grains
+            fill_kick(column["kick_x"], 0, drag.explicit[:, 0])
+            if two_d:
+                np.multiply(K, drag.target[:, 1], out=column["pull_y"])
+                # the shear lift of this interval (y only) enters the explicit force besides the half-kick
+                fill_kick(column["kick_y"], 1, drag.lift + drag.explicit[:, 1])
         else:  # the grains do not act on the fluid: only their volume is projected for C
             values[:, :len(drag_names)] = 0.0
         column["volume"].fill(self.grain_volume)

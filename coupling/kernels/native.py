@@ -13,7 +13,7 @@ estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain 
 particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
 bins, the hop tracker and the bed collisions; numpy's results to the bit).
 
-The same switch covers the compiled loop of the 1DV fluid step's k and eps (``cfd.native``,
+The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
 either every compiled loop or none.
 
@@ -65,7 +65,7 @@ _native, description, problem = _load()
 
 #: Whether the compiled loops are in use.
 enabled = _native is not None
-fluid_native.enabled = enabled  # the 1DV fluid step's loop, by the same choice
+fluid_native.enabled = enabled  # the 1DV fluid step's loops, by the same choice
 
 
 def check() -> None:
@@ -146,8 +146,7 @@ def non_drag_forces(ids: np.ndarray, velocity: np.ndarray, mass: np.ndarray, dra
     """The non-drag force (n, 3) [N] of ``coupler.grains.NonDragForces.estimate`` after its
     per-id arrays ``stored`` (velocities, float64) and ``seen`` (int64) have grown; records
     the grains' velocities and interval in them."""
-    if stored.dtype != np.float64 or seen.dtype != np.int64 or not (stored.flags.c_contiguous and seen.flags.c_contiguous):
-        raise TypeError("non_drag_forces: stored must be contiguous float64 and seen contiguous int64")
+    _refuse_other_dtypes("non_drag_forces", ("stored", "seen"), [stored, seen], [_FLOAT64, np.dtype(np.int64)])
     out = np.empty((ids.size, 3))
     contiguous = np.ascontiguousarray
     _native.non_drag_forces(contiguous(ids, dtype=np.intp), contiguous(velocity, dtype=float),
