@@ -224,31 +224,60 @@ def test_a_coupled_interval_is_the_same_with_either_loops(tmp_path, monkeypatch)
     assert np.max(np.abs(U_c - U_n)) <= 1e-12 * np.max(np.abs(U_n))
 
 
-def test_eddy_fluctuations_equal_numpys(both):
-    """Two eddy-dispersion streams of one seed, over 50 intervals in which eddies expire and
-    grains come and go: the same draws, fluctuations and lifetimes to the bit (the loop is
-    arithmetic and sqrt only)."""
+@pytest.mark.parametrize("redraw_every_step", [False, True])
+@pytest.mark.parametrize("order", ["sorted", "shuffled"])
+def test_eddy_fluctuations_equal_numpys(both, redraw_every_step, order):
+    """Two eddy-dispersion streams of one seed, over 50 intervals in which eddies expire,
+    grains come and go and larger ids arrive (the per-id arrays grow), in increasing id
+    order or in LIGGGHTS' reordered one, with k = 0 and eps <= 0 or NaN at some grains: the
+    same draws, fluctuations, lifetimes and seen flags to the bit (the loops are arithmetic
+    and sqrt only)."""
     from coupling.config.settings import DispersionConfig
     from coupling.kernels.dispersion import EddyDispersion
 
     rng = np.random.default_rng(8)
     steps = []
-    for _ in range(50):
-        ids = np.sort(rng.choice(np.arange(1, 400), 150, replace=False)).astype(np.int32)
-        k, eps = rng.uniform(0.0, 1e-2, 150), rng.uniform(1e-3, 1.0, 150)
+    for i in range(50):
+        top = 100 + 20 * i  # new, larger ids: the arrays grow during the run
+        ids = rng.choice(np.arange(1, top), 60, replace=False).astype(np.int32)
+        if order == "sorted":
+            ids = np.sort(ids)
+        k, eps = rng.uniform(0.0, 1e-2, 60), rng.uniform(1e-3, 1.0, 60)
         k[:3] = 0.0  # no turbulence: no correlation
-        steps.append((ids, k, eps, rng.uniform(0.0, 1e-4, 150), rng.uniform(-5.0, 50.0, 150)))
+        eps[3], eps[4], eps[5] = 0.0, -1.0, np.nan  # lifetime 0: redrawn at the next interval
+        steps.append((ids, k, eps, rng.uniform(0.0, 1e-4, 60), rng.uniform(-5.0, 50.0, 60)))
 
     def run():
-        dispersion = EddyDispersion(5, DispersionConfig())
+        dispersion = EddyDispersion(5, DispersionConfig(redraw_every_step=redraw_every_step))
         out = [np.concatenate(dispersion.sample(*step, 1e-3)) for step in steps]
-        state = dispersion.state_dict()
-        return np.array(out), state
+        return np.array(out), dispersion.state_dict()
 
     (compiled, state_c), (reference, state_n) = both(run)
     assert np.array_equal(compiled, reference)
-    for key in ("ids", "r_u", "r_2", "remaining_lifetime"):
-        assert np.array_equal(state_c[key], state_n[key]), key
+    assert state_c.keys() == state_n.keys()
+    for key in state_c:
+        if isinstance(state_c[key], np.ndarray):
+            assert np.array_equal(state_c[key], state_n[key]), key
+        else:
+            assert state_c[key] == state_n[key], key
+
+
+@pytest.mark.parametrize("ids, message", [([3, 0, 5], "atom ids must be positive"),
+                                          ([3, 7, 3], "ids must be unique")])
+def test_eddy_fluctuations_refuse_bad_ids_as_numpy_does(both, ids, message):
+    """An id below 1, or one expiring twice, is refused by either loop, with the same message
+    and nothing drawn."""
+    from coupling.config.settings import DispersionConfig
+    from coupling.kernels.dispersion import EddyDispersion
+
+    def run():
+        dispersion = EddyDispersion(5, DispersionConfig())
+        with pytest.raises(ValueError, match=message):
+            dispersion.sample(np.array(ids), np.full(3, 1e-3), np.full(3, 1e-2), np.zeros(3), np.zeros(3), 1e-3)
+        return dispersion.state_dict()["bit_generator"]
+
+    compiled, reference = both(run)
+    assert compiled == reference
 
 
 def test_non_drag_force_estimates_equal_numpys(both):

@@ -10,8 +10,11 @@
  *   project            exchange.ProjectionStencil.project
  *   gather             exchange.ProjectionStencil.gather
  *   drag_coefficient   drag.drag_coefficient (laws "reference", "standard", "di_felice")
- *   fluctuations       dispersion.EddyDispersion.sample after its draws (correlated_fluctuations
- *                      of the held draws, and the lifetimes counted down)
+ *   expired_eddies     dispersion.EddyDispersion.sample before its draws (the grains whose
+ *                      eddies expire, in id order)
+ *   fluctuations       dispersion.EddyDispersion.sample after its draws (the new draws held,
+ *                      the new lifetimes, correlated_fluctuations of the held draws, and the
+ *                      lifetimes counted down)
  *   non_drag_forces    coupler.grains.NonDragForces.estimate (the loop of the coupler's
  *                      grain side that the implicit drag needs)
  *   profiles           driver.statistics.ParticleStatistics.record (the profile bins and the
@@ -376,33 +379,148 @@ done:
     return result;
 }
 
-/* fluctuations(ids, r_u, r_2, remaining, k, nu_t, dUdy, c_u, c_v, max_correlation, dt, u, v)
+/* expired_eddies(ids, remaining, redraw_all, expired, position)
  *
- * dispersion.correlated_fluctuations of the held draws r_u[ids], r_2[ids] (per-id arrays) and
- * the turbulence at the grains k, nu_t, dUdy (n,), into u and v (n,); then remaining[ids] -= dt
- * (EddyDispersion.sample after its draws). ids: intp, unique, inside the per-id arrays. */
-static PyObject *fluctuations(PyObject *self, PyObject *args)
+ * The grains of dispersion.EddyDispersion.sample whose eddies expire: the positions p of the
+ * ids (intp, n) with remaining[id] <= 0 (every position with redraw_all), as
+ * np.flatnonzero(remaining[ids] <= 0.0), into position, and their ids into expired, both
+ * ordered by increasing id (np.argsort(expired, kind="stable") when they are not: the ids
+ * are unique, so any sort gives the same order). Returns (count, max_id): count is -1, and
+ * nothing is written, when max_id lies beyond remaining (the caller grows its per-id arrays
+ * and asks again). ValueError for an id below 1 ("atom ids must be positive", checked
+ * first, as numpy's ids.min() < 1) and for an id that expires twice ("ids must be unique"). */
+typedef struct { Py_ssize_t id, position; } expiry;
+
+static int by_id(const void *a, const void *b)
 {
-    Py_buffer ids, r_u, r_2, remaining, k, nu_t, dudy, u, v;
-    double c_u, c_v, max_correlation, dt;
+    Py_ssize_t x = ((const expiry *)a)->id, y = ((const expiry *)b)->id;
+    return (x > y) - (x < y);
+}
+
+static PyObject *expired_eddies(PyObject *self, PyObject *args)
+{
+    Py_buffer ids, remaining, expired, position;
+    int redraw_all;
     PyObject *result = NULL;
-    if (!PyArg_ParseTuple(args, "y*y*y*w*y*y*y*ddddw*w*", &ids, &r_u, &r_2, &remaining, &k, &nu_t, &dudy,
-                          &c_u, &c_v, &max_correlation, &dt, &u, &v))
+    expiry *pairs = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*pw*w*", &ids, &remaining, &redraw_all, &expired, &position))
         return NULL;
-    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = r_u.len / 8;
-    if (check_size(&ids, n, sizeof(Py_ssize_t), "ids") || check_size(&r_2, size, 8, "r_2")
-            || check_size(&remaining, size, 8, "remaining") || check_size(&k, n, 8, "k")
-            || check_size(&nu_t, n, 8, "nu_t") || check_size(&dudy, n, 8, "dUdy") || check_size(&u, n, 8, "u")
-            || check_size(&v, n, 8, "v"))
+    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = remaining.len / 8;
+    if (check_size(&ids, n, sizeof(Py_ssize_t), "ids") || check_size(&expired, n, sizeof(Py_ssize_t), "expired")
+            || check_size(&position, n, sizeof(Py_ssize_t), "position"))
         goto done;
     const Py_ssize_t *id = ids.buf;
-    const double *ru = r_u.buf, *r2 = r_2.buf, *kk = k.buf, *nu = nu_t.buf, *s = dudy.buf;
-    double *left = remaining.buf, *uo = u.buf, *vo = v.buf;
+    const double *left = remaining.buf;
+    Py_ssize_t *out_id = expired.buf, *out_position = position.buf;
+    Py_ssize_t top = 0, m = 0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (id[p] < 1) {
+            PyErr_SetString(PyExc_ValueError, "atom ids must be positive");
+            goto done;
+        }
+        if (id[p] > top)
+            top = id[p];
+    }
+    if (top >= size) {
+        result = Py_BuildValue("nn", (Py_ssize_t)-1, top);
+        goto done;
+    }
+    int sorted = 1;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (redraw_all || left[id[p]] <= 0.0) {
+            if (m && id[p] < out_id[m - 1])
+                sorted = 0;
+            out_id[m] = id[p];
+            out_position[m] = p;
+            m++;
+        }
+    }
+    if (!sorted) {
+        pairs = PyMem_Malloc((size_t)m * sizeof(expiry));
+        if (pairs == NULL) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (Py_ssize_t j = 0; j < m; j++) {
+            pairs[j].id = out_id[j];
+            pairs[j].position = out_position[j];
+        }
+        qsort(pairs, (size_t)m, sizeof(expiry), by_id);
+        for (Py_ssize_t j = 0; j < m; j++) {
+            out_id[j] = pairs[j].id;
+            out_position[j] = pairs[j].position;
+        }
+    }
+    for (Py_ssize_t j = 1; j < m; j++) {
+        if (out_id[j] == out_id[j - 1]) {
+            PyErr_SetString(PyExc_ValueError, "ids must be unique");
+            goto done;
+        }
+    }
+    result = Py_BuildValue("nn", m, top);
+done:
+    PyMem_Free(pairs);
+    PyBuffer_Release(&ids);
+    PyBuffer_Release(&remaining);
+    PyBuffer_Release(&expired);
+    PyBuffer_Release(&position);
+    return result;
+}
+
+/* fluctuations(ids, expired, position, draws, k, eps, lifetime_scale, r_u, r_2, seen,
+ *              remaining, nu_t, dudy, c_u, c_v, max_correlation, dt, out)
+ *
+ * dispersion.EddyDispersion.sample after expired_eddies and its draws: the m expired grains
+ * (ids expired, at positions position, both intp (m,)) take the draws (2, m) as their held
+ * numbers r_u and r_2, are marked seen (bool bytes), and start the eddy lifetime
+ * eddy_lifetime(k[position], eps[position]) = (lifetime_scale * k) / eps where eps > 0,
+ * else 0; then (correlated_fluctuations of the held draws of every grain)
+ *     sigma_u = c_u sqrt(max(k, 0)), sigma_v = c_v sqrt(max(k, 0)),
+ *     gamma = clip(nu_t dU/dy / (sigma_u sigma_v), 0, max_correlation) (0 where the product
+ *             is not positive), r_v = sqrt(1 - gamma^2) r_2 - gamma r_u,
+ *     u' = sigma_u r_u, v' = sigma_v r_v  into out (2, n),
+ * and the lifetimes of the grains ids (intp, n, unique) are counted down by dt. */
+static PyObject *fluctuations(PyObject *self, PyObject *args)
+{
+    Py_buffer ids, expired, position, draws, k, eps, r_u, r_2, seen, remaining, nu_t, dudy, out;
+    double lifetime_scale, c_u, c_v, max_correlation, dt;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dw*w*w*w*y*y*ddddw*", &ids, &expired, &position, &draws, &k, &eps,
+                          &lifetime_scale, &r_u, &r_2, &seen, &remaining, &nu_t, &dudy, &c_u, &c_v,
+                          &max_correlation, &dt, &out))
+        return NULL;
+    Py_ssize_t n = ids.len / (Py_ssize_t)sizeof(Py_ssize_t), size = r_u.len / 8;
+    Py_ssize_t m = expired.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    if (check_size(&ids, n, sizeof(Py_ssize_t), "ids") || check_size(&expired, m, sizeof(Py_ssize_t), "expired")
+            || check_size(&position, m, sizeof(Py_ssize_t), "position") || check_size(&draws, 2 * m, 8, "draws")
+            || check_size(&r_2, size, 8, "r_2") || check_size(&seen, size, 1, "seen")
+            || check_size(&remaining, size, 8, "remaining") || check_size(&k, n, 8, "k")
+            || check_size(&eps, n, 8, "eps") || check_size(&nu_t, n, 8, "nu_t") || check_size(&dudy, n, 8, "dUdy")
+            || check_size(&out, 2 * n, 8, "out"))
+        goto done;
+    const Py_ssize_t *id = ids.buf, *gone = expired.buf, *at = position.buf;
+    const double *drawn = draws.buf, *kk = k.buf, *ee = eps.buf, *nu = nu_t.buf, *s = dudy.buf;
+    double *ru = r_u.buf, *r2 = r_2.buf, *left = remaining.buf, *uo = out.buf, *vo = uo + n;
+    char *marked = seen.buf;
     for (Py_ssize_t p = 0; p < n; p++) {
         if (id[p] < 0 || id[p] >= size) {
             PyErr_SetString(PyExc_IndexError, "fluctuations: an id lies outside the per-id arrays");
             goto done;
         }
+    }
+    for (Py_ssize_t j = 0; j < m; j++) {
+        if (gone[j] < 0 || gone[j] >= size || at[j] < 0 || at[j] >= n) {
+            PyErr_SetString(PyExc_IndexError, "fluctuations: an expired grain lies outside the arrays");
+            goto done;
+        }
+    }
+    for (Py_ssize_t j = 0; j < m; j++) {
+        Py_ssize_t g = gone[j], p = at[j];
+        ru[g] = drawn[j];
+        r2[g] = drawn[m + j];
+        marked[g] = 1;
+        double scaled = lifetime_scale * kk[p];
+        left[g] = ee[p] > 0.0 ? scaled / ee[p] : 0.0;
     }
     for (Py_ssize_t p = 0; p < n; p++) {
         double root_k = sqrt(np_max(kk[p], 0.0));
@@ -421,14 +539,18 @@ static PyObject *fluctuations(PyObject *self, PyObject *args)
     Py_INCREF(result);
 done:
     PyBuffer_Release(&ids);
+    PyBuffer_Release(&expired);
+    PyBuffer_Release(&position);
+    PyBuffer_Release(&draws);
+    PyBuffer_Release(&k);
+    PyBuffer_Release(&eps);
     PyBuffer_Release(&r_u);
     PyBuffer_Release(&r_2);
+    PyBuffer_Release(&seen);
     PyBuffer_Release(&remaining);
-    PyBuffer_Release(&k);
     PyBuffer_Release(&nu_t);
     PyBuffer_Release(&dudy);
-    PyBuffer_Release(&u);
-    PyBuffer_Release(&v);
+    PyBuffer_Release(&out);
     return result;
 }
 
@@ -792,6 +914,7 @@ static PyMethodDef methods[] = {
     {"project", project, METH_VARARGS, "exchange.ProjectionStencil.project"},
     {"gather", gather, METH_VARARGS, "exchange.ProjectionStencil.gather"},
     {"drag_coefficient", drag_coefficient, METH_VARARGS, "drag.drag_coefficient"},
+    {"expired_eddies", expired_eddies, METH_VARARGS, "the expired eddies of dispersion.EddyDispersion.sample"},
     {"fluctuations", fluctuations, METH_VARARGS, "dispersion.EddyDispersion.sample after its draws"},
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},

@@ -191,6 +191,9 @@ def particle_turbulence_source(u_rel_mean, u_fluct, diameter, density, viscosity
     return -(u_fluct[:, 0] * f_fluct[:, 0] + u_fluct[:, 1] * f_fluct[:, 1])
 
 
+_NO_DRAWS = np.zeros((2, 0))
+
+
 class EddyDispersion:
     """Per-grain state of the discrete random walk of the fluctuations seen by grains.
 
@@ -260,10 +263,12 @@ class EddyDispersion:
             raise ValueError("ids must be a 1-D array of integers")
         if ids.size == 0:
             return np.zeros(0), np.zeros(0)
+        p = self.parameters
+        if native.enabled:  # the same loops compiled (`coupling.kernels.native`)
+            return self._sample_compiled(ids, k, eps, nu_t, dUdy, dt)
         if ids.min() < 1:
             raise ValueError("atom ids must be positive")
         self._grow(int(ids.max()))
-        p = self.parameters
 
         if p.redraw_every_step:
             position = np.arange(ids.size)
@@ -284,13 +289,24 @@ class EddyDispersion:
             self._remaining[expired] = eddy_lifetime(np.asarray(k)[position], np.asarray(eps)[position],
                                                      p.lifetime_factor)
 
-        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
-            return native.fluctuations(ids, self._r_u, self._r_2, self._remaining, k, nu_t, dUdy,
-                                       p.c_u, p.c_v, p.max_correlation, dt)
         u_fluct, v_fluct = correlated_fluctuations(self._r_u[ids], self._r_2[ids], k, nu_t, dUdy,
                                                    p.c_u, p.c_v, p.max_correlation)
         self._remaining[ids] -= dt
         return u_fluct, v_fluct
+
+    def _sample_compiled(self, ids: np.ndarray, k, eps, nu_t, dUdy, dt: float):
+        """``sample``'s loops compiled (``native.expired_eddies`` and ``native.fluctuations``),
+        with the same draws from the same stream: the numbers of the numpy code to the bit."""
+        p = self.parameters
+        ids = np.ascontiguousarray(ids, dtype=np.intp)
+        expired, position, top = native.expired_eddies(ids, self._remaining, p.redraw_every_step)
+        if expired is None:  # an id beyond the per-id arrays: grow them and look again
+            self._grow(top)
+            expired, position, _ = native.expired_eddies(ids, self._remaining, p.redraw_every_step)
+        draws = self._rng.standard_normal((2, expired.size)) if expired.size else _NO_DRAWS
+        return native.fluctuations(ids, expired, position, draws, k, eps, p.lifetime_factor * EDDY_TIME_COEFFICIENT,
+                                   self._r_u, self._r_2, self._seen, self._remaining, nu_t, dUdy,
+                                   p.c_u, p.c_v, p.max_correlation, dt)
 
     def per_id_state(self, max_id: int) -> list[np.ndarray]:
         """The per-id state arrays, grown to hold ``max_id`` (views: for the MPI hand-over

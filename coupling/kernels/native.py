@@ -8,7 +8,7 @@ operations in the same order (``_native.c`` says where the C library's log, exp 
 differ from numpy's in the last bit). The kernels call them where they apply: the
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
 stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
-fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
+fluctuations (``dispersion.EddyDispersion.sample``, all of it but its draws), the non-drag force
 estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
 particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
 bins, the hop tracker and the bed collisions; numpy's results to the bit).
@@ -127,17 +127,36 @@ def gather(index: np.ndarray, weight: np.ndarray, fields: np.ndarray) -> np.ndar
     return out
 
 
-def fluctuations(ids: np.ndarray, r_u: np.ndarray, r_2: np.ndarray, remaining: np.ndarray, k, nu_t, dUdy,
-                 c_u: float, c_v: float, max_correlation: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(u', v') of the grains ``ids`` (unique, inside the per-id arrays) from their held draws
-    and the turbulence at them, and their lifetimes ``remaining`` counted down by ``dt`` in
-    place (``dispersion.EddyDispersion.sample`` after its draws)."""
-    n = ids.size
-    u, v = np.empty(n), np.empty(n)
-    _native.fluctuations(np.ascontiguousarray(ids, dtype=np.intp), r_u, r_2, remaining,
-                         np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(nu_t, dtype=float),
-                         np.ascontiguousarray(dUdy, dtype=float), c_u, c_v, max_correlation, dt, u, v)
-    return u, v
+def expired_eddies(ids: np.ndarray, remaining: np.ndarray, redraw_all: bool):
+    """``(expired, position, top)``: the ids (intp, positive) whose eddies expire,
+    ``remaining[id] <= 0`` (all with ``redraw_all``), and their positions in ``ids``, ordered by
+    id, and the largest id ``top`` (``dispersion.EddyDispersion.sample``); ``expired`` and
+    ``position`` are None when ``top`` lies beyond ``remaining`` (grow the per-id arrays and
+    ask again)."""
+    expired = np.empty(ids.size, dtype=np.intp)
+    position = np.empty(ids.size, dtype=np.intp)
+    count, top = _native.expired_eddies(ids, remaining, redraw_all, expired, position)
+    if count < 0:
+        return None, None, top
+    return expired[:count], position[:count], top
+
+
+def fluctuations(ids: np.ndarray, expired: np.ndarray, position: np.ndarray, draws: np.ndarray, k, eps,
+                 lifetime_scale: float, r_u: np.ndarray, r_2: np.ndarray, seen: np.ndarray, remaining: np.ndarray,
+                 nu_t, dUdy, c_u: float, c_v: float, max_correlation: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u', v') of the grains ``ids`` (intp, unique, inside the per-id arrays) after the
+    ``expired`` grains (at ``position``, from `expired_eddies`) took the ``draws`` (2, m) and
+    started their lifetimes, and the lifetimes counted down by ``dt`` in place
+    (``dispersion.EddyDispersion.sample``)."""
+    _refuse_other_dtypes("fluctuations", ("r_u", "r_2", "seen", "remaining"), [r_u, r_2, seen, remaining],
+                         [_FLOAT64, _FLOAT64, np.dtype(np.bool_), _FLOAT64])
+    out = np.empty((2, ids.size))
+    contiguous = np.ascontiguousarray
+    _native.fluctuations(ids, expired, position, contiguous(draws, dtype=float), contiguous(k, dtype=float),
+                         contiguous(eps, dtype=float), lifetime_scale, r_u, r_2, seen, remaining,
+                         contiguous(nu_t, dtype=float), contiguous(dUdy, dtype=float), c_u, c_v, max_correlation,
+                         dt, out)
+    return out[0], out[1]
 
 
 def non_drag_forces(ids: np.ndarray, velocity: np.ndarray, mass: np.ndarray, drag: np.ndarray,
