@@ -449,7 +449,9 @@ class FlowModel:
     def _install_step(self, U_new, V_new, k_new, eps_new, P_new, dt: float, u_star: np.ndarray,
                       exchange: AppliedExchange) -> FlowState:
         """Make the fields of a completed step the new state."""
-        self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=self._state.time + dt)
+        # the new fields were made for this state: adopted, not copied
+        self._state = FlowState(U=U_new, V=V_new, k=k_new, eps=eps_new, P=P_new, time=self._state.time + dt,
+                                adopt=True)
         self._state_u_star = (self._state, u_star)  # of U_new[0], the new state's U[0]
         self.applied_exchange = exchange
         self._in_progress = None

@@ -307,3 +307,29 @@ def test_centre_shear_rate_is_exact_for_a_linear_stress():
     s2 = strain_rate_squared(grid, U, np.zeros((grid.ny + 1, 1)), gamma, np.array([us**2]))
     exact = (us**2 * (1.0 - grid.y_centres / DEPTH) / gamma[:, 0]) ** 2
     np.testing.assert_allclose(s2[:, 0], exact, rtol=1e-12)
+
+
+def test_a_flow_state_owns_read_only_arrays_and_refuses_bad_fields_whatever_it_takes_on():
+    """A state's arrays are read-only and its own: a copy of what it was given, or (``adopt``)
+    the float arrays that own their data; an array of an earlier state is taken on as it is.
+    The checks of the fields (finite, k and eps > 0) apply to every field that is new."""
+    ny = 4
+    U, k, eps = np.full((ny, 1), 0.3), np.full((ny, 1), 1e-4), np.full((ny, 1), 1e-3)
+    V, P = np.zeros((ny + 1, 1)), np.zeros((ny, 1))
+    copied = FlowState(U=U, V=V, k=k, eps=eps, P=P)
+    assert copied.U is not U and not copied.U.flags.writeable
+    U[0, 0] = 9.0  # the caller's array changes, the state does not
+    assert copied.U[0, 0] == 0.3
+    view = np.full((ny, 2), 1e-4)[:, :1]  # does not own its data: copied even when adopting
+    adopted = FlowState(U=U, V=V, k=view, eps=eps, P=P, adopt=True)
+    assert adopted.U is U and not U.flags.writeable and adopted.k is not view
+    with pytest.raises(ValueError, match="read-only"):
+        U[0, 0] = 1.0
+    later = FlowState(U=copied.U, V=copied.V, k=copied.k, eps=copied.eps, P=copied.P, time=1.0)
+    assert all(getattr(later, f) is getattr(copied, f) for f in ("U", "V", "k", "eps", "P"))
+    with pytest.raises(ValueError, match="non-finite"):
+        FlowState(U=np.full((ny, 1), np.nan), V=copied.V, k=copied.k, eps=copied.eps, P=copied.P, adopt=True)
+    with pytest.raises(ValueError, match="> 0"):
+        FlowState(U=copied.U, V=copied.V, k=copied.k, eps=np.zeros((ny, 1)), P=copied.P)
+    writable = copied.k.copy()  # the same values, not a state's array: copied and checked
+    assert FlowState(U=copied.U, V=copied.V, k=writable, eps=copied.eps, P=copied.P).k is not writable
