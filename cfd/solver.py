@@ -133,9 +133,12 @@ class StepInProgress:
         """
         if self.state is None:
             dt, sources, *rest = self._parts
-            S_k = sources.S_k if turbulence_source is None else np.asarray(turbulence_source, dtype=float)
-            if S_k.shape != sources.C.shape or not np.all(np.isfinite(S_k)):
-                raise ValueError(f"turbulence_source must be finite, of shape {sources.C.shape}")
+            if turbulence_source is None:
+                S_k = sources.S_k  # checked by Sources
+            else:
+                S_k = np.asarray(turbulence_source, dtype=float)
+                if S_k.shape != sources.C.shape or not np.all(np.isfinite(S_k)):
+                    raise ValueError(f"turbulence_source must be finite, of shape {sources.C.shape}")
             self.state = self._model._complete_step(dt, sources.C, S_k, *rest, self.exchange)
             self._parts = None
         return self.state
