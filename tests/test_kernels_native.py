@@ -503,3 +503,113 @@ def test_particle_statistics_of_coupled_intervals_equal_numpys(tmp_path, monkeyp
             monkeypatch.setattr(native, "enabled", coupler_loops)
     assert_same_bits(stats[True].state_dict(), stats[False].state_dict())
     assert stats[False].count.sum() > 0 and stats[False].n_impacts > 0  # 11 here
+
+
+# -- the coupler's per-cell loops: the momentum budget and the fluid fields ---------------------------
+class _Column:
+    """A fluid for the budget: a state with U (ny, nx) and a made-up wall function u* = 0.05 U_1
+    (the budget only needs some u*(U_1))."""
+
+    def __init__(self, U):
+        self.state = type("State", (), {"U": U})()
+
+    def wall_shear_velocity(self, U1):
+        return 0.05 * U1
+
+
+@pytest.mark.parametrize("ny, nx", [(4, 1), (5, 1), (32, 1), (40, 2), (9, 3), (7, 9), (200, 1), (4, 130)])
+@pytest.mark.parametrize("two_way", [True, False])
+def test_column_budget_sums_equal_numpys(both, ny, nx, two_way):
+    """``ColumnBudget.accumulate`` over 12 steps of random columns (sums of more than 8 and
+    more than 128 values along y and along x: numpy's pairwise sums), with the wall drag
+    coefficient of the step given or computed, signed zeros in U and C = 1 (alpha = 0), a
+    NaN force in one step and a NaN velocity in another (numpy carries it): every sum of the
+    window the same to the bit."""
+    from cfd.state import AppliedExchange
+    from coupling.coupler.budget import ColumnBudget
+
+    grid = Grid(length_x=0.1, nx=nx, depth=0.04, ny=ny, stretching=1.07)
+    rng = np.random.default_rng(ny * 1000 + nx)
+    U = [rng.uniform(-0.5, 1.0, size=(ny, nx)) for _ in range(13)]
+    U[3][0, 0], U[4][0, 0] = -0.0, 0.0  # the sign of a zero velocity
+    U[9][-1, -1] = np.nan
+    f_x = [rng.normal(size=(ny, nx)) * 10.0 ** rng.integers(-6, 6) for _ in range(12)]
+    f_x[6][0, -1] = np.nan
+    C = [rng.uniform(0.0, 0.6, size=(ny, nx)) for _ in range(12)]
+    C[2][:] = 1.0
+    zero = np.zeros((ny, nx))
+
+    def run():
+        flow = _Column(U[0])
+        budget = ColumnBudget(grid, flow, 0.29)
+        sums = []
+        for n in range(12):
+            old = flow.state
+            flow.state = type("State", (), {"U": U[n + 1]})()
+            applied = AppliedExchange(force_x=f_x[n], force_y=zero, U_drag=zero, V_drag=zero, dt=1e-3) \
+                if two_way else None
+            # the coefficient as the fluid step took it, given every other step
+            wall_drag = (old, 0.0025 * np.abs(old.U[0])) if n % 2 else None
+            budget.accumulate(applied, C[n], 1000.0, 1e-3 * n, wall_drag)
+            sums.append([budget.window[key] for key in ("n", "start", "body", "wall", "particles")])
+            if n == 7:
+                budget.reset(1e-3 * n)
+        return np.array(sums, dtype=float)
+
+    compiled, reference = both(run)
+    assert np.array_equal(compiled.view(np.uint64), reference.view(np.uint64))
+    # the NaN velocity is the new one of step 8, after the reset of step 7: its window carries it
+    assert np.isnan(reference[8:, 1]).all() and not np.isnan(reference[:8, 1]).any()
+    if two_way:  # the NaN force of step 6 until the reset
+        assert np.isnan(reference[6:8, 4]).all() and not np.isnan(reference[8:, 4]).any()
+
+
+@pytest.mark.parametrize("ny, nx, stretching, bed", [(24, 1, 1.0, "rough_wall"), (24, 1, 1.08, "rough_wall"),
+                                                     (4, 1, 1.0, "rough_wall"), (5, 1, 1.2, "no_slip"),
+                                                     (24, 3, 1.1, "rough_wall"), (16, 2, 1.05, "no_slip")])
+def test_fluid_fields_equal_numpys(both, ny, nx, stretching, bed):
+    """``FluidFieldCache.get`` on uniform and stretched grids down to four cells, one and
+    several columns, rough wall (the wall function's dU/dy at the first centre) and no-slip
+    bottom, with a zero first-cell velocity and a signed zero (a state holds no NaN): the
+    seven fields the same to the bit."""
+    from cfd.config import FlowConfig
+    from cfd.solver import FlowModel
+    from cfd.state import FlowState
+
+    from coupling.coupler.fields import FluidFieldCache
+
+    y_bottom = 0.0 if bed == "rough_wall" else -0.01
+    grid = Grid(length_x=0.1, nx=nx, depth=0.04, ny=ny, stretching=stretching, y_bottom=y_bottom)
+    config = FlowConfig(slope=0.01, depth=0.04, bed=bed)
+    flow = FlowModel(grid, config)
+    rng = np.random.default_rng(ny + nx)
+    U = rng.uniform(-0.1, 0.6, size=(ny, nx))
+    U[0, 0] = 0.0
+    U[-1, 0] = -0.0
+    V = rng.normal(size=(ny + 1, nx)) * 1e-3
+    flow.set_state(FlowState(U=U, V=V, k=rng.uniform(1e-5, 1e-3, size=(ny, nx)),
+                             eps=rng.uniform(1e-5, 1e-2, size=(ny, nx)), P=np.zeros((ny, nx))))
+    C = rng.uniform(0.0, 0.5, size=(ny, nx))
+
+    def run():
+        fields, names, stack = FluidFieldCache(grid, flow, config.constants.kappa, bed == "rough_wall").get(C)
+        assert not stack.flags.writeable and all(fields[n].base is stack for n in names)
+        return stack.copy()
+
+    compiled, reference = both(run)
+    assert np.array_equal(compiled.view(np.uint64), reference.view(np.uint64))
+
+
+def test_the_fluid_fields_loop_refuses_a_wrong_stack():
+    """The compiled fluid fields write into a stack of 7 x ny x nx float64 only."""
+    module = compiled_module()
+    from coupling.coupler.fields import CentreGradient
+
+    gradient = CentreGradient(np.arange(4.0))
+    cells = np.zeros((4, 1))
+    with pytest.raises(TypeError, match="out must be contiguous float64"):
+        native.fluid_fields(cells, np.zeros((5, 1)), cells, cells, cells, cells, gradient, None, 1.0,
+                            np.empty((7, 4), dtype=np.float32))
+    with pytest.raises(ValueError, match="out: 192 bytes, expected 224"):
+        module.fluid_fields(cells, np.zeros((5, 1)), cells, cells, cells, cells, np.empty((6, 4)), 1,
+                            np.empty(0), np.empty(0), np.empty(0), 2.0, 1.0, 1.0, None, 1.0)

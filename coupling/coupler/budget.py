@@ -33,6 +33,7 @@ import numpy as np
 
 from cfd.boundary import wall_drag_coefficient
 from cfd.operators import to_x_faces
+from coupling.kernels import native
 
 
 class ColumnBudget:
@@ -82,26 +83,42 @@ class ColumnBudget:
         """
         if self.window is None:
             self.reset(time)
-        fraction = 1.0 - np.asarray(concentration)
-        # alpha at the x-faces; on one column the mean 0.5 (a + a) of a cell and itself is a, to the bit
-        fraction_u = fraction if self.grid.nx == 1 else to_x_faces(fraction)
         b = self.window
-        dy = self.grid.dy
         U = self.flow.state.U
-        b["start"] += float((_x_mean(fraction_u * (U - self.previous_state.U)) * dy).sum())
-        b["body"] += self.body_acceleration * float((_x_mean(fraction) * dy).sum())
         # the wall stress of the step: c(U_1 old) U_1 new at the x-faces, as the fluid applied it
         if wall_drag is not None and wall_drag[0] is self.previous_state:
             c_wall = wall_drag[1]
         else:
             U1_old = self.previous_state.U[0]
             c_wall = wall_drag_coefficient(U1_old, self.flow.wall_shear_velocity(U1_old))
-        wall = fraction_u[0] * c_wall * U[0]
-        b["wall"] += float(np.add.reduce(wall) / wall.size)  # np.mean(wall), as numpy computes it
+        force_x = None if applied is None else applied.force_x
+        if native.enabled:  # the same sums compiled (`coupling.kernels.native`)
+            start, body, wall, particles = native.column_budget(concentration, U, self.previous_state.U,
+                                                                self.grid.dy, force_x, density, c_wall)
+        else:
+            start, body, wall, particles = self._sums(concentration, U, force_x, density, c_wall)
+        b["start"] += start
+        b["body"] += self.body_acceleration * body
+        b["wall"] += wall
         self.follow(self.flow.state)
         if applied is not None:
-            b["particles"] += float((_x_mean(applied.force_x / density) * dy).sum())
+            b["particles"] += particles
         b["n"] += 1
+
+    def _sums(self, concentration: np.ndarray, U: np.ndarray, force_x: np.ndarray | None, density: float,
+              c_wall: np.ndarray) -> tuple:
+        """int alpha (U - U_old) dy, int alpha dy, the x-mean of the wall stress alpha_1 c U_1
+        and int f_x/rho dy (None without ``force_x``) of the step."""
+        fraction = 1.0 - np.asarray(concentration)
+        # alpha at the x-faces; on one column the mean 0.5 (a + a) of a cell and itself is a, to the bit
+        fraction_u = fraction if self.grid.nx == 1 else to_x_faces(fraction)
+        dy = self.grid.dy
+        start = float((_x_mean(fraction_u * (U - self.previous_state.U)) * dy).sum())
+        body = float((_x_mean(fraction) * dy).sum())
+        wall = fraction_u[0] * c_wall * U[0]
+        wall = float(np.add.reduce(wall) / wall.size)  # np.mean(wall), as numpy computes it
+        particles = None if force_x is None else float((_x_mean(force_x / density) * dy).sum())
+        return start, body, wall, particles
 
     def terms(self, time: float) -> dict | None:
         """The budget of the window up to ``time`` [s]: each term and the residual relative to

@@ -6,6 +6,7 @@ import numpy as np
 
 from cfd.boundary import wall_velocity_gradient
 from cfd.diagnostics import cell_velocity
+from coupling.kernels import native
 
 #: The fields, in the order of their stack.
 FIELD_NAMES = ("U", "V", "k", "eps", "nu_t", "dUdy", "C")
@@ -38,6 +39,7 @@ class CentreGradient:
             self.a = (-(dx2) / (dx1 * (dx1 + dx2)))[:, None]
             self.b = ((dx2 - dx1) / (dx1 * dx2))[:, None]
             self.c = (dx1 / (dx2 * (dx1 + dx2)))[:, None]
+            self.coefficients = tuple(np.ascontiguousarray(x[:, 0]) for x in (self.a, self.b, self.c))  # for C
         self.first, self.last = dx[0], dx[-1]
 
     def __call__(self, f: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -75,6 +77,7 @@ class FluidFieldCache:
         self.rough_wall = rough_wall
         self._gradient = CentreGradient(grid.y_centres)
         self._y1 = grid.y_centres[0] - grid.y_bottom
+        self._wall_scale = kappa * self._y1  # of wall_velocity_gradient, u*/(kappa y_1)
         self._key = None
         self._value = None
 
@@ -86,7 +89,10 @@ class FluidFieldCache:
             return self._value
         names = list(FIELD_NAMES)
         stack = np.empty((len(names), self.grid.ny * self.grid.nx))
-        self._compute(s, concentration, dict(zip(names, stack.reshape(len(names), self.grid.ny, self.grid.nx))))
+        if native.enabled:  # the same loop compiled (`coupling.kernels.native`)
+            self._compute_compiled(s, concentration, stack)
+        else:
+            self._compute(s, concentration, dict(zip(names, stack.reshape(len(names), self.grid.ny, self.grid.nx))))
         stack.setflags(write=False)
         fields = dict(zip(names, stack.reshape(len(names), self.grid.ny, self.grid.nx)))  # read-only views
         self._key = (s, concentration)
@@ -116,3 +122,14 @@ class FluidFieldCache:
             u_star = self.flow.wall_shear_velocity(U_c[0])
             dUdy[0] = wall_velocity_gradient(np.abs(u_star), self._y1, self.kappa)
         np.copyto(out["C"], concentration)
+
+    def _compute_compiled(self, s, concentration, stack: np.ndarray) -> None:
+        """``_compute`` into ``stack`` by ``native.fluid_fields``: the flow's eddy viscosity
+        and wall function are its own (U_c[0], the wall function's argument, as
+        ``cell_velocity`` takes it)."""
+        u_star = None
+        if self.rough_wall:
+            U1 = s.U[0] if self.grid.nx == 1 else 0.5 * (s.U[0] + np.roll(s.U[0], -1))
+            u_star = self.flow.wall_shear_velocity(U1)
+        native.fluid_fields(s.U, s.V, s.k, s.eps, self.flow.eddy_viscosity(), concentration, self._gradient, u_star,
+                            self._wall_scale, stack)

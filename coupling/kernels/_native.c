@@ -18,6 +18,10 @@
  *                      moving grains' u)
  *   collisions         driver.statistics.ParticleStatistics._collisions (the hop tracker, the
  *                      bed collisions, their histograms and the hop sums)
+ *   column_budget      coupler.budget.ColumnBudget.accumulate (the sums of the fluid step's
+ *                      terms of the x-momentum budget)
+ *   fluid_fields       coupler.fields.FluidFieldCache._compute (the cell-centred fields, their
+ *                      centre gradient dU/dy with the wall function's at a rough wall)
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
@@ -786,6 +790,183 @@ done:
     return result;
 }
 
+/* numpy's np.add.reduce(cells, axis=1) / nx of one row of nx values (a row's reduction is
+ * numpy's sum of its values, numpy_sum, as .sum() of a vector) */
+static double x_mean(const double *row, Py_ssize_t nx)
+{
+    return numpy_sum(row, nx) / (double)nx;
+}
+
+/* column_budget(C, U, U_old, dy, force_x, density, c_wall, nx)
+ *     -> (start, body, wall, particles)
+ *
+ * The numpy lines of budget.ColumnBudget.accumulate on cells (ny, nx) (C, U, U_old and
+ * force_x, None in one-way runs; dy (ny,), c_wall (nx,)), _x_mean(a) = np.add.reduce(a,
+ * axis=1) / nx:
+ *     fraction = 1.0 - C;  fraction_u = fraction if nx == 1 else to_x_faces(fraction)
+ *         (0.5 * (fraction + fraction[:, i - 1]), periodic)
+ *     start = (_x_mean(fraction_u * (U - U_old)) * dy).sum()
+ *     body = (_x_mean(fraction) * dy).sum()
+ *     wall = np.add.reduce(fraction_u[0] * c_wall * U[0]) / nx
+ *     particles = (_x_mean(force_x / density) * dy).sum()  (None without force_x) */
+static PyObject *column_budget(PyObject *self, PyObject *args)
+{
+    Py_buffer conc, u, u_old, dy, cw, fx = {0};
+    PyObject *force_obj, *result = NULL;
+    double density;
+    Py_ssize_t nx;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*Ody*n", &conc, &u, &u_old, &dy, &force_obj, &density, &cw, &nx))
+        return NULL;
+    int two_way = force_obj != Py_None;
+    double *work = NULL;
+    if (two_way && PyObject_GetBuffer(force_obj, &fx, PyBUF_SIMPLE) < 0)
+        goto done;
+    Py_ssize_t ny = dy.len / 8;
+    if (nx < 1 || ny < 1) {
+        PyErr_SetString(PyExc_ValueError, "column_budget: no cells");
+        goto done;
+    }
+    if (check_size(&conc, ny * nx, 8, "C") || check_size(&u, ny * nx, 8, "U") || check_size(&u_old, ny * nx, 8, "U_old")
+        || check_size(&cw, nx, 8, "c_wall") || (two_way && check_size(&fx, ny * nx, 8, "force_x")))
+        goto done;
+    /* rows of nx: fraction, fraction_u, the product to average; columns of ny: the three means times dy */
+    work = PyMem_Malloc(sizeof(double) * (3 * nx + 3 * ny));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *f = work, *fu = work + nx, *p = work + 2 * nx;
+    double *start_col = work + 3 * nx, *body_col = start_col + ny, *part_col = body_col + ny;
+    const double *C = conc.buf, *U = u.buf, *U0 = u_old.buf, *h = dy.buf, *c_wall = cw.buf, *F = fx.buf;
+    double wall = 0.0;
+    for (Py_ssize_t j = 0; j < ny; j++) {
+        const Py_ssize_t o = j * nx;
+        for (Py_ssize_t i = 0; i < nx; i++)
+            f[i] = 1.0 - C[o + i];
+        if (nx == 1)
+            fu[0] = f[0];
+        else
+            for (Py_ssize_t i = 0; i < nx; i++)
+                fu[i] = 0.5 * (f[i] + f[i == 0 ? nx - 1 : i - 1]);
+        for (Py_ssize_t i = 0; i < nx; i++)
+            p[i] = fu[i] * (U[o + i] - U0[o + i]);
+        start_col[j] = x_mean(p, nx) * h[j];
+        body_col[j] = x_mean(f, nx) * h[j];
+        if (j == 0) {
+            for (Py_ssize_t i = 0; i < nx; i++)
+                p[i] = fu[i] * c_wall[i] * U[i];
+            wall = numpy_sum(p, nx) / (double)nx;
+        }
+        if (two_way) {
+            for (Py_ssize_t i = 0; i < nx; i++)
+                p[i] = F[o + i] / density;
+            part_col[j] = x_mean(p, nx) * h[j];
+        }
+    }
+    if (two_way)
+        result = Py_BuildValue("dddd", numpy_sum(start_col, ny), numpy_sum(body_col, ny), wall,
+                               numpy_sum(part_col, ny));
+    else
+        result = Py_BuildValue("dddO", numpy_sum(start_col, ny), numpy_sum(body_col, ny), wall, Py_None);
+done:
+    PyMem_Free(work);
+    PyBuffer_Release(&conc);
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&u_old);
+    PyBuffer_Release(&dy);
+    PyBuffer_Release(&cw);
+    if (two_way && fx.obj != NULL)
+        PyBuffer_Release(&fx);
+    return result;
+}
+
+/* fluid_fields(U, V, k, eps, nu_t, C, out, nx, a, b, c, twice_spacing, first, last, u_star, wall_scale)
+ *
+ * The fields of coupler.fields.FluidFieldCache._compute into out (7, ny, nx), in the order of
+ * FIELD_NAMES, from the state's U (ny, nx), V (ny + 1, nx), k, eps, nu_t and C (ny, nx):
+ *     U_c = U if nx == 1 else 0.5 * (U + U[:, i + 1])  (periodic; cell_velocity)
+ *     V_c = (V[1:] + V[:-1]) * 0.5  (the same bits as cell_velocity's 0.5 * (...))
+ *     k, eps, nu_t, C copied
+ *     dUdy = CentreGradient(U_c): inside, (U_c[2:] - U_c[:-2]) / twice_spacing on a uniform
+ *         grid (a empty), else a U_c[:-2] + b U_c[1:-1] + c U_c[2:] (a, b, c (ny - 2,));
+ *         (U_c[1] - U_c[0]) / first and (U_c[-1] - U_c[-2]) / last at the ends
+ *     dUdy[0] = |u_star| / wall_scale on a rough wall (u_star (nx,), else None;
+ *         wall_velocity_gradient, wall_scale = kappa y_1) */
+static PyObject *fluid_fields(PyObject *self, PyObject *args)
+{
+    Py_buffer u, v, k, eps, nu_t, conc, out, ca, cb, cc, us = {0};
+    PyObject *u_star_obj, *result = NULL;
+    Py_ssize_t nx;
+    double twice_spacing, first, last, wall_scale;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*w*ny*y*y*dddOd", &u, &v, &k, &eps, &nu_t, &conc, &out, &nx, &ca, &cb,
+                          &cc, &twice_spacing, &first, &last, &u_star_obj, &wall_scale))
+        return NULL;
+    int rough = u_star_obj != Py_None;
+    if (rough && PyObject_GetBuffer(u_star_obj, &us, PyBUF_SIMPLE) < 0)
+        goto done;
+    Py_ssize_t cells = u.len / 8, ny = nx > 0 ? cells / nx : 0;
+    int uniform = ca.len == 0;
+    if (nx < 1 || ny < 2 || ny * nx != cells) {
+        PyErr_SetString(PyExc_ValueError, "fluid_fields: fewer than two cells along y");
+        goto done;
+    }
+    if (check_size(&v, (ny + 1) * nx, 8, "V") || check_size(&k, cells, 8, "k") || check_size(&eps, cells, 8, "eps")
+        || check_size(&nu_t, cells, 8, "nu_t") || check_size(&conc, cells, 8, "C")
+        || check_size(&out, 7 * cells, 8, "out")
+        || (!uniform && (check_size(&ca, ny - 2, 8, "a") || check_size(&cb, ny - 2, 8, "b")
+                         || check_size(&cc, ny - 2, 8, "c")))
+        || (rough && check_size(&us, nx, 8, "u_star")))
+        goto done;
+    const double *U = u.buf, *V = v.buf, *A = ca.buf, *B = cb.buf, *Cc = cc.buf;
+    double *o = out.buf;
+    double *Uc = o, *Vc = o + cells, *dUdy = o + 5 * cells;
+    if (nx == 1)
+        memcpy(Uc, U, sizeof(double) * cells);
+    else
+        for (Py_ssize_t j = 0; j < ny; j++)
+            for (Py_ssize_t i = 0; i < nx; i++)
+                Uc[j * nx + i] = 0.5 * (U[j * nx + i] + U[j * nx + (i + 1 == nx ? 0 : i + 1)]);
+    for (Py_ssize_t q = 0; q < cells; q++)
+        Vc[q] = (V[q + nx] + V[q]) * 0.5;
+    memcpy(o + 2 * cells, k.buf, sizeof(double) * cells);
+    memcpy(o + 3 * cells, eps.buf, sizeof(double) * cells);
+    memcpy(o + 4 * cells, nu_t.buf, sizeof(double) * cells);
+    memcpy(o + 6 * cells, conc.buf, sizeof(double) * cells);
+    for (Py_ssize_t j = 1; j < ny - 1; j++)
+        for (Py_ssize_t i = 0; i < nx; i++) {
+            const double *f = Uc + j * nx + i;
+            if (uniform)
+                dUdy[j * nx + i] = (f[nx] - f[-nx]) / twice_spacing;
+            else
+                dUdy[j * nx + i] = A[j - 1] * f[-nx] + B[j - 1] * f[0] + Cc[j - 1] * f[nx];
+        }
+    for (Py_ssize_t i = 0; i < nx; i++) {
+        dUdy[i] = (Uc[nx + i] - Uc[i]) / first;
+        dUdy[(ny - 1) * nx + i] = (Uc[(ny - 1) * nx + i] - Uc[(ny - 2) * nx + i]) / last;
+    }
+    if (rough) {
+        const double *s = us.buf;
+        for (Py_ssize_t i = 0; i < nx; i++)
+            dUdy[i] = fabs(s[i]) / wall_scale;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&k);
+    PyBuffer_Release(&eps);
+    PyBuffer_Release(&nu_t);
+    PyBuffer_Release(&conc);
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&ca);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&cc);
+    if (rough && us.obj != NULL)
+        PyBuffer_Release(&us);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -796,6 +977,8 @@ static PyMethodDef methods[] = {
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
     {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
+    {"column_budget", column_budget, METH_VARARGS, "the sums of coupler.budget.ColumnBudget.accumulate"},
+    {"fluid_fields", fluid_fields, METH_VARARGS, "coupler.fields.FluidFieldCache._compute"},
     {NULL, NULL, 0, NULL},
 };
 

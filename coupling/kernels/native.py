@@ -11,7 +11,11 @@ stencil's projection and gather, the drag coefficients of one grain diameter, th
 fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
 estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
 particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
-bins, the hop tracker and the bed collisions; numpy's results to the bit).
+bins, the hop tracker and the bed collisions; numpy's results to the bit), and two per-cell
+loops of the coupler that run once per interval: the sums of the x-momentum budget
+(``coupling.coupler.budget.ColumnBudget.accumulate``) and the cell-centred fluid fields
+(``coupling.coupler.fields.FluidFieldCache``), each a dozen or two numpy calls on a few dozen
+cells (numpy's results to the bit).
 
 The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
@@ -226,3 +230,40 @@ def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: 
         float(angle_bins_per_degree), contiguous(stokes_edges, dtype=float), impact_hist, rebound_hist, stokes_hist,
         hits)
     return (hits[:, :n_hits], bool(deferred), *sums)
+
+
+def column_budget(concentration: np.ndarray, U: np.ndarray, U_old: np.ndarray, dy: np.ndarray,
+                  force_x: np.ndarray | None, density: float, c_wall: np.ndarray) -> tuple:
+    """The sums of one fluid step of ``coupler.budget.ColumnBudget.accumulate`` on cells (ny, nx):
+    (int alpha (U - U_old) dy, int alpha dy, the x-mean of alpha_1 c_wall U_1, int f_x/rho dy,
+    None without ``force_x``), each as the numpy lines there compute it."""
+    contiguous = np.ascontiguousarray
+    return _native.column_budget(contiguous(concentration, dtype=float), contiguous(U, dtype=float),
+                                 contiguous(U_old, dtype=float), contiguous(dy, dtype=float),
+                                 None if force_x is None else contiguous(force_x, dtype=float), float(density),
+                                 contiguous(c_wall, dtype=float), U.shape[1])
+
+
+def fluid_fields(U: np.ndarray, V: np.ndarray, k: np.ndarray, eps: np.ndarray, nu_t: np.ndarray,
+                 concentration: np.ndarray, gradient, u_star: np.ndarray | None, wall_scale: float,
+                 out: np.ndarray) -> None:
+    """The fields of ``coupler.fields.FluidFieldCache._compute`` into ``out`` (7, ny, nx, float64,
+    contiguous): U, V at the centres, k, eps, nu_t, dU/dy (``gradient`` a
+    ``fields.CentreGradient``; at the first centre |u_star| / wall_scale, the wall function's,
+    when ``u_star`` is given) and C."""
+    _refuse_other_dtypes("fluid_fields", ("out",), [out], [_FLOAT64])
+    contiguous = np.ascontiguousarray
+    if gradient.uniform:
+        a = b = c = _EMPTY
+        twice_spacing = float(gradient.twice_spacing)
+    else:
+        a, b, c = gradient.coefficients
+        twice_spacing = 0.0
+    _native.fluid_fields(contiguous(U, dtype=float), contiguous(V, dtype=float), contiguous(k, dtype=float),
+                         contiguous(eps, dtype=float), contiguous(nu_t, dtype=float),
+                         contiguous(concentration, dtype=float), out, U.shape[1], a, b, c, twice_spacing,
+                         float(gradient.first), float(gradient.last),
+                         None if u_star is None else contiguous(u_star, dtype=float), float(wall_scale))
+
+
+_EMPTY = np.empty(0)
