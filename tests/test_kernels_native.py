@@ -23,6 +23,7 @@ loops (``setup.py``): the test fails if they are missing there, and is skipped e
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import subprocess
@@ -503,3 +504,148 @@ def test_particle_statistics_of_coupled_intervals_equal_numpys(tmp_path, monkeyp
             monkeypatch.setattr(native, "enabled", coupler_loops)
     assert_same_bits(stats[True].state_dict(), stats[False].state_dict())
     assert stats[False].count.sum() > 0 and stats[False].n_impacts > 0  # 11 here
+
+
+def drag_terms_inputs(n: int, seed: int = 11) -> dict:
+    """The inputs of ``grains.drag_terms`` for n grains around a roughness layer (crest 5 mm above a
+    trough at 0): grains below the trough, on it (s = 0, and s = -0.0 from y = -0.0), inside, on
+    and above the crest; some at rest (the signs of zero), some with C beyond the law's clip."""
+    rng = np.random.default_rng(seed)
+    y = rng.uniform(-0.004, 0.012, n)
+    velocity = rng.normal(size=(n, 3)) * 0.3
+    u_f, v_f = rng.normal(size=n) * 0.05, rng.normal(size=n) * 0.03
+    concentration = rng.uniform(-0.05, 0.7, n)
+    special = [(0.0, 0.0), (-0.0, 0.0), (0.005, 0.3), (0.0025, 0.64), (-0.001, 0.0)]
+    for p, (height, c) in enumerate(special[:n]):
+        y[p], concentration[p] = height, c
+        velocity[p] = 0.0
+        u_f[p] = v_f[p] = 0.0
+    return {"velocity": velocity, "u_f": u_f, "v_f": v_f, "mean_u": rng.uniform(0.0, 0.8, n),
+            "mean_v": rng.normal(size=n) * 0.01, "concentration": concentration, "y": y,
+            "mass": rng.uniform(1e-4, 2e-4, n), "other": rng.normal(size=(n, 3)) * 1e-3,
+            "lift": rng.normal(size=n) * 1e-5}
+
+
+def call_drag_terms(function, inputs: dict, law: str, drag_scale: float, sheltered: bool, implicit: bool):
+    """``function`` (``grains.drag_terms`` or its numpy body) of ``inputs`` for a 5 mm grain in water."""
+    from coupling.kernels.drag import DragLaw
+    i = {key: value.copy() for key, value in inputs.items()}  # nothing the call changes carries over
+    sheltering = (i["y"], 0.005, 0.0) if sheltered else None
+    implicit = (i["mass"], i["other"], i["lift"], 1e-3) if implicit else None
+    return function(i["velocity"], i["u_f"], i["v_f"], i["mean_u"], i["mean_v"], i["concentration"], 0.005, 1000.0,
+                    1.0e-6, DragLaw.coerce(law), drag_scale, sheltering, implicit)
+
+
+@pytest.mark.parametrize("law", ["reference", "standard", "di_felice"])
+@pytest.mark.parametrize("sheltered", [False, True], ids=["open", "sheltered"])
+@pytest.mark.parametrize("implicit", [False, True], ids=["explicit", "implicit"])
+@pytest.mark.parametrize("drag_scale", [1.0, 1.37])
+@pytest.mark.parametrize("n", [0, 1, 5, 300])
+def test_the_compiled_drag_terms_are_numpys_to_the_bit(monkeypatch, law, sheltered, implicit, drag_scale, n):
+    """``grains.drag_terms`` compiled (one loop) against its numpy body with the same (compiled)
+    drag coefficients: every array to the bit, the signs of zeros included, over every branch of
+    ``Coupler._drag`` (sheltering or not, each law, the terminal-velocity factor, the implicit
+    drag, no grain)."""
+    from coupling.coupler import grains
+    monkeypatch.setattr(native, "_native", compiled_module())
+    monkeypatch.setattr(native, "enabled", True)
+    inputs = drag_terms_inputs(n)
+    compiled = call_drag_terms(grains.drag_terms, inputs, law, drag_scale, sheltered, implicit)
+    reference = call_drag_terms(grains._drag_terms, inputs, law, drag_scale, sheltered, implicit)
+    names = ("coefficient", "target", "u_mean_rel", "fluctuation", "voidage", "shelter", "explicit")
+    for name, c, r in zip(names, compiled, reference):
+        if r is None:
+            assert c is None and law != "di_felice", name
+        else:
+            assert_same_bits(c, r, name)
+    if n == 300:  # the inputs reach what they are there for
+        shelter = reference[5]
+        assert not sheltered or (np.any(shelter == 0.0) and np.any((shelter > 0.0) & (shelter < 1.0))
+                                 and np.any(shelter == 1.0) and np.signbit(shelter[1]))
+        assert law != "di_felice" or np.any(reference[4] == 1.0 - 0.64) and np.any(reference[4] == 1.0)
+
+
+@pytest.mark.parametrize("law", ["reference", "standard", "di_felice"])
+def test_drag_terms_of_either_loops_agree(both, law):
+    """With numpy's drag coefficients instead (BEDLOAD_KERNELS=numpy): the same arrays but for the
+    coefficients and the explicit drag, 1e-13 relative (the drag laws' bound above)."""
+    from coupling.coupler import grains
+    inputs = drag_terms_inputs(300)
+    compiled, reference = both(lambda: call_drag_terms(grains.drag_terms, inputs, law, 1.37, True, True))
+    for k in (1, 2, 3, 4, 5):  # target, u_mean_rel, fluctuation, voidage, shelter
+        if reference[k] is not None:
+            assert_same_bits(compiled[k], reference[k], k)
+    for k in (0, 6):  # coefficient, explicit
+        scale = np.max(np.abs(reference[k]))
+        assert scale > 0.0 and np.max(np.abs(compiled[k] - reference[k])) <= 1e-13 * scale
+
+
+def test_drag_terms_refuse_what_numpy_refuses(both, monkeypatch):
+    """A NaN height under sheltering, a NaN voidage and an inverted roughness layer are ValueErrors
+    in either loops; a NaN velocity propagates as in the numpy body: NaN where it has NaN, the
+    same bits elsewhere (a NaN's sign follows the operand order of a product, which the C compiler
+    chooses, as numpy's SIMD loops do theirs)."""
+    from coupling.coupler import grains
+    inputs = drag_terms_inputs(20)
+    bad = dict(inputs, y=inputs["y"].copy())
+    bad["y"][7] = np.nan
+    with pytest.raises(ValueError, match=r"shelter must have the shape \(20,\)"):
+        both(lambda: call_drag_terms(grains.drag_terms, bad, "standard", 1.0, True, True))
+    bad = dict(inputs, concentration=inputs["concentration"].copy())
+    bad["concentration"][3] = np.nan
+    with pytest.raises(ValueError, match="voidage must lie in"):
+        both(lambda: call_drag_terms(grains.drag_terms, bad, "di_felice", 1.0, False, False))
+
+    def inverted():
+        return grains.drag_terms(inputs["velocity"], inputs["u_f"], inputs["v_f"], inputs["mean_u"], inputs["mean_v"],
+                                 inputs["concentration"], 0.005, 1000.0, 1e-6, "reference", 1.0,
+                                 (inputs["y"], 0.0, 0.005), None)
+
+    with pytest.raises(ValueError, match="needs crest"):
+        both(inverted)
+    nan = dict(inputs, velocity=inputs["velocity"].copy())
+    nan["velocity"][4] = np.nan
+    monkeypatch.setattr(native, "_native", compiled_module())
+    monkeypatch.setattr(native, "enabled", True)
+    compiled = call_drag_terms(grains.drag_terms, nan, "reference", 1.0, True, True)
+    reference = call_drag_terms(grains._drag_terms, nan, "reference", 1.0, True, True)
+    for c, r in zip(compiled, reference):
+        if r is not None:
+            assert np.array_equal(np.isnan(c), np.isnan(r))
+            assert_same_bits(np.where(np.isnan(r), 0.0, c), np.where(np.isnan(r), 0.0, r))
+    assert np.isnan(compiled[0][4]) and np.isfinite(np.delete(compiled[0], 4)).all()
+
+
+def test_the_compiled_drag_terms_refuse_other_arrays(monkeypatch):
+    """The loop reads its inputs in place (no copy): another dtype or byte order is a TypeError,
+    an array that is not C-contiguous numpy's ValueError, a missing concentration of the law "di_felice" a
+    ValueError, never a wrong read."""
+    from coupling.coupler import grains
+    monkeypatch.setattr(native, "_native", compiled_module())
+    monkeypatch.setattr(native, "enabled", True)
+    inputs = drag_terms_inputs(10)
+    with pytest.raises(TypeError, match="not float64"):
+        call_drag_terms(grains.drag_terms, dict(inputs, mean_u=inputs["mean_u"].astype(np.float32)), "standard",
+                        1.0, True, True)
+    with pytest.raises(TypeError, match="not float64"):
+        call_drag_terms(grains.drag_terms, dict(inputs, mass=np.arange(10)), "standard", 1.0, True, True)
+    other_order = ">f8" if sys.byteorder == "little" else "<f8"
+    with pytest.raises(TypeError, match="not float64"):
+        call_drag_terms(grains.drag_terms, dict(inputs, y=inputs["y"].astype(other_order)), "standard", 1.0, True,
+                        True)
+    # this machine's order said (the engine's arrays are ctypes', "<d" here): read as they are
+    def as_ctypes(value):
+        out = np.ctypeslib.as_array((ctypes.c_double * value.size)()).reshape(value.shape)
+        out[...] = value
+        return out
+
+    this_order = {key: as_ctypes(value) for key, value in inputs.items()}
+    assert memoryview(this_order["velocity"]).format != "d"
+    assert_same_bits(call_drag_terms(grains.drag_terms, this_order, "standard", 1.0, True, True)[1],
+                     call_drag_terms(grains.drag_terms, inputs, "standard", 1.0, True, True)[1])
+    with pytest.raises(ValueError, match="contiguous"):
+        grains.drag_terms(inputs["velocity"], inputs["velocity"][:, 0], inputs["v_f"], inputs["mean_u"],
+                          inputs["mean_v"], inputs["concentration"], 0.005, 1000.0, 1e-6, "standard", 1.0)
+    with pytest.raises(ValueError, match="needs the concentration"):
+        grains.drag_terms(inputs["velocity"], inputs["u_f"], inputs["v_f"], inputs["mean_u"], inputs["mean_v"], None,
+                          0.005, 1000.0, 1e-6, "di_felice", 1.0)

@@ -72,13 +72,13 @@ import numpy as np
 from cfd.config import BedCondition
 from cfd.loglaw import LogLawFlow, log_law_state
 from cfd.solver import FlowModel
-from cfd.state import MAX_SOLID_FRACTION, SOURCE_FIELDS, Sources
+from cfd.state import SOURCE_FIELDS, Sources
 
 from coupling.config.case import Case
 from coupling.config.settings import FlowKind
 from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.fields import FluidFieldCache
-from coupling.coupler.grains import GrainCount, GrainSample, NonDragForces, implicit_in_grain_velocity, interval_impulse
+from coupling.coupler.grains import GrainCount, GrainSample, NonDragForces, drag_terms, interval_impulse
 from coupling.coupler.overlap import OverlapWorker
 from coupling.coupler.ranks import Ranks
 from coupling.coupler.sources import Exchange, ExchangeRecord, SourceAverage, cell_concentration, x_average
@@ -86,9 +86,8 @@ from coupling.coupler.timing import Timings
 from coupling.engine.bed import BED_TYPE, MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from coupling.engine.liggghts import Liggghts
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
-from coupling.kernels.drag import drag_coefficient, terminal_velocity_scale
-from coupling.kernels.exchange import (interpolate_stack, projection_stencil, sheltered_drag, sheltering_factor,
-                                      sphere_volume_in_cells)
+from coupling.kernels.drag import terminal_velocity_scale
+from coupling.kernels.exchange import interpolate_stack, projection_stencil, sheltering_factor, sphere_volume_in_cells
 from coupling.kernels import native
 from coupling.kernels.handover import hand_over
 from coupling.kernels.lift import shear_lift_force
@@ -414,48 +413,29 @@ class Coupler:
 
         ``at`` are the fluid fields at the grains, ``at_drag`` where the drag samples the mean
         flow (``_drag_height``): a sheltered grain below the crest sees s U of the crest and
-        s u' of its own height (``_shelter``).
+        s u' of its own height (``_shelter``). The per-grain arithmetic is ``grains.drag_terms``
+        (one compiled loop when built); the engine's arrays, the lift and the non-drag force are
+        read here.
         """
         p, flow = self.case.particles, self.case.flow
-        vel = grains.velocity
         n = len(grains.ids)
-        shelter = self._shelter(grains.y)
-        fluctuation = np.empty((n, 2))  # (u', v') in one array: the x and y columns go together below
-        if shelter is not None:  # the sheltered grains see the fraction s of the fluid velocity
-            np.multiply(u_f, shelter, out=fluctuation[:, 0])
-            np.multiply(v_f, shelter, out=fluctuation[:, 1])
-            mean_u, mean_v = at_drag["U"] * shelter, at_drag["V"] * shelter
-        else:
-            fluctuation[:, 0], fluctuation[:, 1] = u_f, v_f
-            mean_u, mean_v = at["U"], at["V"]
-        u_mean_rel = np.empty((n, 3))
-        np.subtract(mean_u, vel[:, 0], out=u_mean_rel[:, 0])
-        np.subtract(mean_v, vel[:, 1], out=u_mean_rel[:, 1])
-        np.negative(vel[:, 2], out=u_mean_rel[:, 2])
-        u_rel = u_mean_rel.copy()
-        u_rel[:, :2] += fluctuation
-        voidage = (1.0 - at["C"]).clip(1.0 - MAX_SOLID_FRACTION, 1.0) if p.drag_law == "di_felice" else None
-        beta = drag_coefficient(u_rel, p.diameter, flow.density, flow.viscosity, p.drag_law, voidage)
-        if self.drag_scale != 1.0:
-            beta *= self.drag_scale
-        target = vel.copy()
-        target[:, :2] -= fluctuation
         previous = grains.hook[grains.rows]  # a copy (indexed by rows)
         lift = self._shear_lift(grains, at)
+        implicit = None
         if self.case.coupling.drag_integration == "implicit" and n:
             mass = self.lmp.atom_array("rmass")[grains.rows]
             # the engine's force of the last step tells which grains no contact acts on any
             # more; its rows are stale after atoms were created or deleted (until the setup)
             force = None if self.needs_setup else self.lmp.atom_array("f")[grains.rows]
-            other = self.non_drag.estimate(grains.ids, vel, mass, previous, self.intervals, self.interval, force)
-            other[:, 1] += lift  # the lift of this interval accelerates the grain too
-            beta, shift = implicit_in_grain_velocity(beta, mass, other, self.interval)
-            target += shift
-        if shelter is None:
-            shelter, explicit = np.ones(n), np.zeros((n, 3))
-        else:
-            beta, explicit = sheltered_drag(beta, target, shelter)
-        return _Drag(beta, target, previous, u_mean_rel, fluctuation, voidage, lift, shelter, explicit)
+            other = self.non_drag.estimate(grains.ids, grains.velocity, mass, previous, self.intervals, self.interval,
+                                           force)
+            implicit = (mass, other, lift, self.interval)  # the lift of this interval accelerates the grain too
+        sheltering = (grains.y, *self.roughness_layer) if self.case.bed.sheltering and self.rough_wall else None
+        # the mean flow where the drag samples it (``at_drag`` is ``at`` unless grains are sheltered)
+        terms = drag_terms(grains.velocity, u_f, v_f, at_drag["U"], at_drag["V"], at["C"], p.diameter, flow.density,
+                           flow.viscosity, p.drag_law, self.drag_scale, sheltering, implicit)
+        coefficient, target, u_mean_rel, fluctuation, voidage, shelter, explicit = terms
+        return _Drag(coefficient, target, previous, u_mean_rel, fluctuation, voidage, lift, shelter, explicit)
 
     def _shelter(self, y: np.ndarray) -> np.ndarray | None:
         """The fraction s of the fluid velocity at the crest (the mean flow, sampled there:

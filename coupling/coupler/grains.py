@@ -2,6 +2,8 @@
 
 - ``GrainSample``: the mobile grains of a rank at the start of the last interval.
 - ``implicit_drag``: the drag held over an interval, implicit in the grain velocity.
+- ``drag_terms``: the drag of each grain in the coupler's form, beta (U - target) plus an
+  explicit rest (sheltered grains), with ``implicit_in_grain_velocity``.
 - ``interval_impulse``: the impulse the drag gives a grain over an interval of velocity
   Verlet steps.
 - ``NonDragForces``: the non-drag force to expect on each grain over the next interval
@@ -9,9 +11,9 @@
   weight of a grain no contact acts on any more; ``implicit_drag`` needs it.
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
-Numpy (``NonDragForces.estimate`` runs the same loop compiled when it is built:
-``coupling.kernels.native``); nothing here calls the engine (``NonDragForces.in_dem`` reads the
-DEM's gravity from the configuration).
+Numpy (``drag_terms`` and ``NonDragForces.estimate`` run the same loops compiled when they are
+built: ``coupling.kernels.native``); nothing here calls the engine (``NonDragForces.in_dem``
+reads the DEM's gravity from the configuration).
 """
 
 from __future__ import annotations
@@ -21,9 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfd.state import MAX_SOLID_FRACTION
+
 from coupling.config.settings import ParticleConfig
 from coupling.engine.bed import FluidFacts, gravity_vector
 from coupling.kernels import native
+from coupling.kernels.drag import DragLaw, drag_coefficient, law_scale
+from coupling.kernels.exchange import sheltered_drag, sheltering_factor
 
 log = logging.getLogger(__name__)
 
@@ -110,6 +116,85 @@ def implicit_in_grain_velocity(beta: np.ndarray, mass: np.ndarray, other: np.nda
     """
     ratio = interval * beta / mass
     return beta / (1.0 + ratio), other * (interval / mass)[:, None]
+
+
+def drag_terms(velocity: np.ndarray, u_f: np.ndarray, v_f: np.ndarray, mean_u: np.ndarray, mean_v: np.ndarray,
+               concentration: np.ndarray, diameter: float, density: float, viscosity: float, law: DragLaw | str,
+               drag_scale: float, sheltering: tuple | None = None, implicit: tuple | None = None) -> tuple:
+    """The drag of each grain over an interval in the coupler's form F = beta (U - target) +
+    explicit, linear in the mean fluid velocity U (``coupling.coupler.coupler._Drag``).
+
+    A grain sees the fraction s of the mean velocity and of the fluctuation (``sheltering_factor``,
+    1 without sheltering); its drag coefficient beta = |F_D| / |u_r| (``drag_coefficient``, times
+    ``drag_scale``) is taken at u_r = s U + s u' - u_p, and its drag pulls towards u_p - s u'. With
+    ``implicit`` the drag is implicit in the grain velocity (``implicit_in_grain_velocity``), and
+    with ``sheltering`` split into beta s (U - target) and an explicit rest (``sheltered_drag``).
+
+    Parameters
+    ----------
+    velocity : (n, 3) grain velocity u_p [m/s]
+    u_f, v_f : (n,) fluctuations (u', v') at the grains [m/s]
+    mean_u, mean_v : (n,) mean fluid velocity where the drag samples it [m/s]
+    concentration : (n,) C at the grains [-]: the voidage 1 - C, clipped to [1 - MAX_SOLID_FRACTION,
+        1], of the law ``"di_felice"`` (unused by the others)
+    diameter, density, viscosity, law : of the drag law (``drag_coefficient``; one diameter)
+    drag_scale : factor on the drag law (``coupler.drag_scale``)
+    sheltering : (y (n,), crest, trough): the grains' heights and the roughness layer of the fixed
+        bed [m]; None: no sheltering (s = 1)
+    implicit : (mass (n,), other (n, 3), lift (n,), interval): the DEM mass [kg], the non-drag force
+        expected over the interval [N] (``NonDragForces.estimate``), to which the shear lift along y
+        [N] adds, and the interval [s]; None: the drag explicit in the grain velocity
+
+    Returns
+    -------
+    (coefficient (n,), target (n, 3), u_mean_rel (n, 3), fluctuation (n, 2), voidage (n,) or None,
+    shelter (n,), explicit (n, 3)): the fields of ``_Drag`` of those names (new arrays; voidage None
+    unless the law is ``"di_felice"``). The compiled loop (``coupling.kernels.native``) gives the
+    same bits.
+    """
+    law = DragLaw.coerce(law)
+    if native.enabled:  # the same arithmetic compiled, in one loop (`coupling.kernels.native`)
+        return native.drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, law.name,
+                                 law_scale(law, density, viscosity), float(diameter), law.c_d_infinity, viscosity,
+                                 drag_scale, 1.0 - MAX_SOLID_FRACTION, sheltering, implicit)
+    return _drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, diameter, density, viscosity, law,
+                       drag_scale, sheltering, implicit)
+
+
+def _drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, diameter, density, viscosity, law: DragLaw,
+                drag_scale, sheltering, implicit) -> tuple:
+    """`drag_terms` in numpy (its definition)."""
+    n = len(velocity)
+    shelter = None if sheltering is None else sheltering_factor(*sheltering)
+    fluctuation = np.empty((n, 2))  # (u', v') in one array: the x and y columns go together below
+    if shelter is not None:  # the sheltered grains see the fraction s of the fluid velocity
+        np.multiply(u_f, shelter, out=fluctuation[:, 0])
+        np.multiply(v_f, shelter, out=fluctuation[:, 1])
+        mean_u, mean_v = mean_u * shelter, mean_v * shelter
+    else:
+        fluctuation[:, 0], fluctuation[:, 1] = u_f, v_f
+    u_mean_rel = np.empty((n, 3))
+    np.subtract(mean_u, velocity[:, 0], out=u_mean_rel[:, 0])
+    np.subtract(mean_v, velocity[:, 1], out=u_mean_rel[:, 1])
+    np.negative(velocity[:, 2], out=u_mean_rel[:, 2])
+    u_rel = u_mean_rel.copy()
+    u_rel[:, :2] += fluctuation
+    voidage = (1.0 - concentration).clip(1.0 - MAX_SOLID_FRACTION, 1.0) if law.name == "di_felice" else None
+    beta = drag_coefficient(u_rel, diameter, density, viscosity, law, voidage)
+    if drag_scale != 1.0:
+        beta *= drag_scale
+    target = velocity.copy()
+    target[:, :2] -= fluctuation
+    if implicit is not None:
+        mass, other, lift, interval = implicit
+        other = other.copy()
+        other[:, 1] += lift  # the lift of this interval accelerates the grain too
+        beta, shift = implicit_in_grain_velocity(beta, mass, other, interval)
+        target += shift
+    if shelter is None:
+        return beta, target, u_mean_rel, fluctuation, voidage, np.ones(n), np.zeros((n, 3))
+    coefficient, explicit = sheltered_drag(beta, target, shelter)
+    return coefficient, target, u_mean_rel, fluctuation, voidage, shelter, explicit
 
 
 def interval_impulse(force: np.ndarray, previous: np.ndarray, steps: int, timestep: float,

@@ -18,6 +18,9 @@
  *                      moving grains' u)
  *   collisions         driver.statistics.ParticleStatistics._collisions (the hop tracker, the
  *                      bed collisions, their histograms and the hop sums)
+ *   drag_terms         coupler.grains.drag_terms, the per-grain arithmetic of Coupler._drag
+ *                      (sheltering factor, relative velocities, voidage, drag_coefficient's
+ *                      loop, the implicit drag and the sheltered split)
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
@@ -313,6 +316,38 @@ static double standard_times_reynolds(double re)
     return re * pow(10.0, s);
 }
 
+/* beta = |F_D| / |u_r| of n grains [kg/s] for u (n, components) into out (the loop of
+ * drag_coefficient, which says what the arguments are); -1 with a ValueError when a voidage
+ * (law 2) lies outside (0, 1] */
+static int drag_betas(const double *ur, Py_ssize_t n, Py_ssize_t components, int law, double scale, double d,
+                      double cdinf, double nu, const double *a, double *o)
+{
+    double scale_d = scale * d, cdinf_d = cdinf * d, stokes = 24.0 * nu;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *r = ur + p * components;
+        double sq = r[0] * r[0];
+        for (Py_ssize_t k = 1; k < components; k++)
+            sq += r[k] * r[k];
+        double speed = sqrt(sq);
+        if (law == 0) {
+            o[p] = scale_d * (cdinf_d * speed + stokes);
+        } else if (law == 1) {
+            o[p] = scale_d * standard_times_reynolds(speed * d / nu);
+        } else {
+            double ap = a[p];
+            if (!(ap > 0.0) || ap > 1.0) {
+                PyErr_SetString(PyExc_ValueError, "voidage must lie in (0, 1] at every grain");
+                return -1;
+            }
+            double re_s = ap * speed * d / nu;
+            double t = 1.5 - log10(re_s);
+            double chi = 3.7 - 0.65 * exp(-0.5 * (t * t));
+            o[p] = scale_d * pow(ap, 1.0 - chi) * (0.3969 * re_s + 6.048 * sqrt(re_s) + 23.04);
+        }
+    }
+    return 0;
+}
+
 /* drag_coefficient(u_rel, components, law, scale, d, cdinf, viscosity, voidage, out)
  *
  * beta = |F_D| / |u_r| of each grain [kg/s] for u_rel (n, components); law 0 "reference"
@@ -341,31 +376,8 @@ static PyObject *drag_coefficient(PyObject *self, PyObject *args)
         if (check_size(&alpha, n, 8, "voidage"))
             goto done;
     }
-    const double *ur = u.buf, *a = alpha.buf;
-    double *o = out.buf;
-    double scale_d = scale * d, cdinf_d = cdinf * d, stokes = 24.0 * nu;
-    for (Py_ssize_t p = 0; p < n; p++) {
-        const double *r = ur + p * components;
-        double sq = r[0] * r[0];
-        for (Py_ssize_t k = 1; k < components; k++)
-            sq += r[k] * r[k];
-        double speed = sqrt(sq);
-        if (law == 0) {
-            o[p] = scale_d * (cdinf_d * speed + stokes);
-        } else if (law == 1) {
-            o[p] = scale_d * standard_times_reynolds(speed * d / nu);
-        } else {
-            double ap = a[p];
-            if (!(ap > 0.0) || ap > 1.0) {
-                PyErr_SetString(PyExc_ValueError, "voidage must lie in (0, 1] at every grain");
-                goto done;
-            }
-            double re_s = ap * speed * d / nu;
-            double t = 1.5 - log10(re_s);
-            double chi = 3.7 - 0.65 * exp(-0.5 * (t * t));
-            o[p] = scale_d * pow(ap, 1.0 - chi) * (0.3969 * re_s + 6.048 * sqrt(re_s) + 23.04);
-        }
-    }
+    if (drag_betas(u.buf, n, components, law, scale, d, cdinf, nu, alpha.buf, out.buf) < 0)
+        goto done;
     result = Py_None;
     Py_INCREF(result);
 done:
@@ -786,6 +798,203 @@ done:
     return result;
 }
 
+/* whether a buffer format is float64 in this machine's byte order: "d", or with its order
+ * said ("=d", "@d", and "<d" on little-endian machines: the engine's arrays, ctypes') */
+static int native_double(const char *format)
+{
+    if (format == NULL)
+        return 0;
+    if (format[0] == '=' || format[0] == '@' || format[0] == (PY_LITTLE_ENDIAN ? '<' : '>'))
+        format++;
+    return strcmp(format, "d") == 0;
+}
+
+/* "O&" converters of drag_terms' inputs: the buffer of a C-contiguous float64 array of this
+ * machine's byte order (native_double), or, for optional_doubles, of None (buf NULL, len 0);
+ * TypeError for another dtype, ValueError (numpy's) for an array that is not C-contiguous.
+ * Its caller releases it. */
+static int doubles_or_none(PyObject *o, Py_buffer *b, int optional)
+{
+    if (o == NULL) {  /* the clean-up call after a later argument failed */
+        PyBuffer_Release(b);
+        return 1;
+    }
+    if (o == Py_None && optional) {
+        memset(b, 0, sizeof(*b));
+        return Py_CLEANUP_SUPPORTED;
+    }
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return 0;
+    if (b->itemsize != 8 || !native_double(b->format)) {
+        PyErr_Format(PyExc_TypeError, "drag_terms: an input of format %s, not float64 in this machine's byte order",
+                     b->format == NULL ? "?" : b->format);
+        PyBuffer_Release(b);
+        return 0;
+    }
+    return Py_CLEANUP_SUPPORTED;
+}
+
+static int doubles(PyObject *o, void *b) { return doubles_or_none(o, b, 0); }
+static int optional_doubles(PyObject *o, void *b) { return doubles_or_none(o, b, 1); }
+
+/* drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, law, scale, d, cdinf, viscosity,
+ *            drag_scale, min_voidage, y, crest, trough, mass, other, lift, interval,
+ *            coefficient, target, u_mean_rel, fluctuation, voidage, shelter, explicit)
+ *
+ * coupler.grains._drag_terms (the per-grain arithmetic of Coupler._drag) for n grains, in one
+ * loop but for the drag coefficients (drag_betas, the loop of drag_coefficient, over u_r):
+ *
+ *   s = ((y - trough) * (1 / (crest - trough))).clip(0, 1)       sheltering_factor (y given; else 1)
+ *   fluctuation = (u_f s, v_f s); mean = (mean_u s, mean_v s)     (u_f, v_f and mean_u, mean_v unsheltered)
+ *   u_mean_rel = (mean_u - u_p, mean_v - v_p, -w_p); u_r = u_mean_rel + (fluctuation, 0)
+ *   voidage = (1 - C).clip(min_voidage, 1)                        (law 2 "di_felice" only)
+ *   beta = drag_coefficient(u_r, ...) [* drag_scale when it is not 1]
+ *   target = (u_p - fluctuation, w_p)
+ *   beta = beta / (1 + interval beta / m); target += (other + (0, lift, 0)) (interval / m)
+ *                                                                 implicit_in_grain_velocity (mass given)
+ *   explicit = -(beta (1 - s)) target; coefficient = beta s       sheltered_drag (y given; s in [0, 1]
+ *                                                                 else ValueError, NaN included)
+ *   coefficient = beta, shelter = 1, explicit = 0                 (no y)
+ *
+ * numpy's clip keeps x at a bound (-0.0 stays -0.0 at the bound 0) and NaN: np_min(np_max(x,
+ * lo), hi). Inputs (n,) or (n, 3), C-contiguous float64, taken as they are (doubles: no copy by
+ * the wrapper); concentration (law 2), y and mass (with other and lift) may be None; voidage
+ * (n,) for law 2, else anything (not written). */
+static PyObject *drag_terms(PyObject *self, PyObject *args)
+{
+    Py_buffer velocity, u_f, v_f, mean_u, mean_v, concentration, y, mass, other, lift, coefficient, target,
+        u_mean_rel, fluctuation, voidage, shelter, explicit;
+    int law;
+    double scale, d, cdinf, nu, drag_scale, min_voidage, crest, trough, interval;
+    PyObject *result = NULL;
+    double *u_rel = NULL;
+    if (!PyArg_ParseTuple(args, "O&O&O&O&O&O&iddddddO&ddO&O&O&dw*w*w*w*w*w*w*", doubles, &velocity, doubles, &u_f,
+                          doubles, &v_f, doubles, &mean_u, doubles, &mean_v, optional_doubles, &concentration, &law,
+                          &scale, &d, &cdinf, &nu, &drag_scale, &min_voidage, optional_doubles, &y, &crest, &trough,
+                          optional_doubles, &mass, optional_doubles, &other, optional_doubles, &lift, &interval,
+                          &coefficient, &target, &u_mean_rel, &fluctuation, &voidage, &shelter, &explicit))
+        return NULL;
+    Py_ssize_t n = velocity.len / 24;
+    int sheltered = y.buf != NULL, implicit = mass.buf != NULL;
+    if (law < 0 || law > 2) {
+        PyErr_Format(PyExc_ValueError, "drag_terms: unknown law code %d (0, 1 or 2)", law);
+        goto done;
+    }
+    if (check_size(&velocity, 3 * n, 8, "velocity") || check_size(&u_f, n, 8, "u_f") || check_size(&v_f, n, 8, "v_f")
+            || check_size(&mean_u, n, 8, "mean_u") || check_size(&mean_v, n, 8, "mean_v")
+            || check_size(&coefficient, n, 8, "coefficient") || check_size(&target, 3 * n, 8, "target")
+            || check_size(&u_mean_rel, 3 * n, 8, "u_mean_rel") || check_size(&fluctuation, 2 * n, 8, "fluctuation")
+            || check_size(&shelter, n, 8, "shelter") || check_size(&explicit, 3 * n, 8, "explicit"))
+        goto done;
+    if (law == 2 && (concentration.buf == NULL || check_size(&concentration, n, 8, "concentration")
+                     || check_size(&voidage, n, 8, "voidage"))) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "drag_terms: the law \"di_felice\" needs the concentration");
+        goto done;
+    }
+    if (sheltered && check_size(&y, n, 8, "y"))
+        goto done;
+    if (implicit && (other.buf == NULL || lift.buf == NULL || check_size(&mass, n, 8, "mass")
+                     || check_size(&other, 3 * n, 8, "other") || check_size(&lift, n, 8, "lift"))) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "drag_terms: the implicit drag needs the non-drag force and the lift");
+        goto done;
+    }
+    u_rel = PyMem_Malloc(3 * (size_t)n * sizeof(double) + 1);
+    if (u_rel == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const double *vp = velocity.buf, *uf = u_f.buf, *vf = v_f.buf, *mu = mean_u.buf, *mv = mean_v.buf,
+        *c = concentration.buf, *yp = y.buf, *m = mass.buf, *g = other.buf, *l = lift.buf;
+    double *beta = coefficient.buf, *t = target.buf, *umr = u_mean_rel.buf, *fl = fluctuation.buf,
+        *alpha = voidage.buf, *s = shelter.buf, *e = explicit.buf;
+    double inv_thickness = sheltered ? 1.0 / (crest - trough) : 0.0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *v = vp + 3 * p;
+        double *rel = umr + 3 * p, *r = u_rel + 3 * p, *f = fl + 2 * p;
+        double mean_x = mu[p], mean_y = mv[p];
+        if (sheltered) {
+            double sp = np_min(np_max((yp[p] - trough) * inv_thickness, 0.0), 1.0);
+            s[p] = sp;
+            f[0] = uf[p] * sp;
+            f[1] = vf[p] * sp;
+            mean_x *= sp;
+            mean_y *= sp;
+        } else {
+            s[p] = 1.0;
+            f[0] = uf[p];
+            f[1] = vf[p];
+        }
+        rel[0] = mean_x - v[0];
+        rel[1] = mean_y - v[1];
+        rel[2] = -v[2];
+        r[0] = rel[0] + f[0];
+        r[1] = rel[1] + f[1];
+        r[2] = rel[2];
+        if (law == 2)
+            alpha[p] = np_min(np_max(1.0 - c[p], min_voidage), 1.0);
+    }
+    if (drag_betas(u_rel, n, 3, law, scale, d, cdinf, nu, alpha, beta) < 0)
+        goto done;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (sheltered && !(s[p] >= 0.0 && s[p] <= 1.0)) {  /* as sheltered_drag's check (NaN fails) */
+            PyErr_Format(PyExc_ValueError, "shelter must have the shape (%zd,) of the coefficients and lie in [0, 1]",
+                         n);
+            goto done;
+        }
+    }
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *v = vp + 3 * p, *f = fl + 2 * p;
+        double *tp = t + 3 * p, *ep = e + 3 * p, b = beta[p];
+        if (drag_scale != 1.0)
+            b *= drag_scale;
+        tp[0] = v[0] - f[0];
+        tp[1] = v[1] - f[1];
+        tp[2] = v[2];
+        if (implicit) {
+            const double *gp = g + 3 * p;
+            double ratio = interval * b / m[p], per_mass = interval / m[p];
+            b = b / (1.0 + ratio);
+            tp[0] += gp[0] * per_mass;
+            tp[1] += (gp[1] + l[p]) * per_mass;
+            tp[2] += gp[2] * per_mass;
+        }
+        if (sheltered) {
+            double rest = -(b * (1.0 - s[p]));
+            for (int k = 0; k < 3; k++)
+                ep[k] = rest * tp[k];
+            beta[p] = b * s[p];
+        } else {
+            for (int k = 0; k < 3; k++)
+                ep[k] = 0.0;
+            beta[p] = b;
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyMem_Free(u_rel);
+    PyBuffer_Release(&velocity);
+    PyBuffer_Release(&u_f);
+    PyBuffer_Release(&v_f);
+    PyBuffer_Release(&mean_u);
+    PyBuffer_Release(&mean_v);
+    PyBuffer_Release(&concentration);
+    PyBuffer_Release(&y);
+    PyBuffer_Release(&mass);
+    PyBuffer_Release(&other);
+    PyBuffer_Release(&lift);
+    PyBuffer_Release(&coefficient);
+    PyBuffer_Release(&target);
+    PyBuffer_Release(&u_mean_rel);
+    PyBuffer_Release(&fluctuation);
+    PyBuffer_Release(&voidage);
+    PyBuffer_Release(&shelter);
+    PyBuffer_Release(&explicit);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -796,6 +1005,7 @@ static PyMethodDef methods[] = {
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
     {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
+    {"drag_terms", drag_terms, METH_VARARGS, "coupler.grains.drag_terms (the per-grain arithmetic of Coupler._drag)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -9,9 +9,11 @@ differ from numpy's in the last bit). The kernels call them where they apply: th
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
 stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
 fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
-estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
-particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
-bins, the hop tracker and the bed collisions; numpy's results to the bit).
+estimate (``coupling.coupler.grains.NonDragForces.estimate``), the per-grain arithmetic of the
+coupler's drag (``coupling.coupler.grains.drag_terms``: numpy's bits, given the compiled drag
+coefficients) and the per-grain loops of the particle statistics
+(``coupling.driver.statistics.ParticleStatistics.record``: the profile bins, the hop tracker
+and the bed collisions; numpy's results to the bit).
 
 The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
@@ -170,6 +172,34 @@ def drag_coefficient(u_rel: np.ndarray, law: str, scale: float, diameter: float,
     _native.drag_coefficient(u_rel, u_rel.shape[1], LAW_CODES[law], scale, diameter, c_d_infinity, viscosity,
                              alpha, out)
     return out
+
+
+#: The voidage buffer of ``_native.drag_terms`` for the laws without one (nothing is written to it).
+_NO_VOIDAGE = np.empty(0)
+
+
+def drag_terms(velocity: np.ndarray, u_f: np.ndarray, v_f: np.ndarray, mean_u: np.ndarray, mean_v: np.ndarray,
+               concentration: np.ndarray, law: str, scale: float, diameter: float, c_d_infinity: float,
+               viscosity: float, drag_scale: float, min_voidage: float, sheltering: tuple | None,
+               implicit: tuple | None) -> tuple:
+    """``coupler.grains.drag_terms`` (its parameters; ``scale``: the law's constant factor,
+    ``drag.law_scale``; ``min_voidage``: the least voidage of the law ``"di_felice"``): the
+    tuple (coefficient, target, u_mean_rel, fluctuation, voidage or None, shelter, explicit).
+    The arrays go to the loop as they are (it refuses any but C-contiguous float64: TypeError,
+    ValueError), not copied: one call fewer each per interval."""
+    n = velocity.shape[0]
+    y, crest, trough = (None, 0.0, 0.0) if sheltering is None else sheltering
+    if not (sheltering is None or crest > trough):
+        raise ValueError(f"the roughness layer needs crest {crest!r} m above trough {trough!r} m")
+    mass, other, lift, interval = (None, None, None, 0.0) if implicit is None else implicit
+    di_felice = law == "di_felice"
+    coefficient, shelter, voidage = np.empty(n), np.empty(n), np.empty(n) if di_felice else None
+    target, u_mean_rel, fluctuation, explicit = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 2)), np.empty((n, 3))
+    _native.drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration if di_felice else None, LAW_CODES[law], scale,
+                       diameter, c_d_infinity, viscosity, drag_scale, min_voidage, y, crest, trough, mass, other, lift,
+                       interval, coefficient, target, u_mean_rel, fluctuation,
+                       _NO_VOIDAGE if voidage is None else voidage, shelter, explicit)
+    return coefficient, target, u_mean_rel, fluctuation, voidage, shelter, explicit
 
 
 def _refuse_other_dtypes(kernel: str, names: tuple, arrays: list, dtypes: list) -> None:
