@@ -649,3 +649,53 @@ def test_the_compiled_drag_terms_refuse_other_arrays(monkeypatch):
     with pytest.raises(ValueError, match="needs the concentration"):
         grains.drag_terms(inputs["velocity"], inputs["u_f"], inputs["v_f"], inputs["mean_u"], inputs["mean_v"], None,
                           0.005, 1000.0, 1e-6, "di_felice", 1.0)
+
+
+@pytest.mark.parametrize("settings", [
+    {"coupling": {"drag_integration": "explicit"}},
+    {"particles": {"drag_law": "di_felice", "terminal_velocity": 0.3}},
+    {"grains": 0},
+], ids=["sheltered-explicit", "sheltered-di-felice-terminal", "no-grains"])
+def test_the_drag_of_coupled_intervals_is_numpys_in_the_branches_the_fingerprint_misses(tmp_path, monkeypatch,
+                                                                                         settings):
+    """Three coupled intervals of the default case (a fixed rough bed, sheltered grains) in the
+    branches of ``Coupler._drag`` that the runs of the bit-identity fingerprint do not take: each
+    interval's compiled ``drag_terms`` against its numpy body on the same inputs (the compiled
+    drag coefficients in both), to the bit."""
+    from coupling.coupler import coupler as coupler_module
+    from coupling.coupler import grains
+    from coupling.kernels.drag import DragLaw
+    from coupling.tools.common import resolve_case
+    module = compiled_module()
+    monkeypatch.setattr(native, "_native", module)
+    monkeypatch.setattr(native, "enabled", True)
+    monkeypatch.setattr(fluid_native, "enabled", True)
+    sizes = []
+
+    def checked(velocity, u_f, v_f, mean_u, mean_v, concentration, diameter, density, viscosity, law, *rest):
+        compiled = grains.drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, diameter, density, viscosity,
+                                     law, *rest)
+        reference = grains._drag_terms(velocity, u_f, v_f, mean_u, mean_v, concentration, diameter, density,
+                                       viscosity, DragLaw.coerce(law), *rest)
+        for k, (c, r) in enumerate(zip(compiled, reference)):
+            if r is None:
+                assert c is None, k
+            else:
+                assert_same_bits(c, r, k)
+        drag_scale, sheltering, implicit = rest
+        sizes.append((len(velocity), sheltering is not None, implicit is not None, drag_scale != 1.0))
+        return compiled
+
+    monkeypatch.setattr(coupler_module, "drag_terms", checked)
+    settings = dict(settings)
+    n = settings.pop("grains", 40)
+    case = resolve_case(None).replace(domain={"length_x": 0.06, "width": 0.04}, bed={"settle_time": 0.02},
+                                      run={"overlap": False}, **settings)
+    with Liggghts(tmp_path / "log") as lmp, Coupler(case, lmp) as coupler:
+        assert case.bed.sheltering and coupler.rough_wall
+        if n:
+            coupler.add_grains(n)
+        for _ in range(3):
+            coupler.step()
+    implicit = case.coupling.drag_integration == "implicit" and n > 0
+    assert sizes == [(n, True, implicit, bool(case.particles.terminal_velocity))] * 3

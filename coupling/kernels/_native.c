@@ -35,7 +35,8 @@
  *
  * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
  * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
- * Python wrappers, which are the only callers.
+ * Python wrappers, which are the only callers (drag_terms checks its inputs' itself: doubles,
+ * so that its wrapper passes them on uncopied).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -810,7 +811,7 @@ static int native_double(const char *format)
 }
 
 /* "O&" converters of drag_terms' inputs: the buffer of a C-contiguous float64 array of this
- * machine's byte order (native_double), or, for optional_doubles, of None (buf NULL, len 0);
+ * machine's byte order (native_double), or, for optional_doubles, of None (obj and buf NULL);
  * TypeError for another dtype, ValueError (numpy's) for an array that is not C-contiguous.
  * Its caller releases it. */
 static int doubles_or_none(PyObject *o, Py_buffer *b, int optional)
@@ -875,7 +876,7 @@ static PyObject *drag_terms(PyObject *self, PyObject *args)
                           &coefficient, &target, &u_mean_rel, &fluctuation, &voidage, &shelter, &explicit))
         return NULL;
     Py_ssize_t n = velocity.len / 24;
-    int sheltered = y.buf != NULL, implicit = mass.buf != NULL;
+    int sheltered = y.obj != NULL, implicit = mass.obj != NULL;  /* None: obj NULL */
     if (law < 0 || law > 2) {
         PyErr_Format(PyExc_ValueError, "drag_terms: unknown law code %d (0, 1 or 2)", law);
         goto done;
@@ -886,7 +887,7 @@ static PyObject *drag_terms(PyObject *self, PyObject *args)
             || check_size(&u_mean_rel, 3 * n, 8, "u_mean_rel") || check_size(&fluctuation, 2 * n, 8, "fluctuation")
             || check_size(&shelter, n, 8, "shelter") || check_size(&explicit, 3 * n, 8, "explicit"))
         goto done;
-    if (law == 2 && (concentration.buf == NULL || check_size(&concentration, n, 8, "concentration")
+    if (law == 2 && (concentration.obj == NULL || check_size(&concentration, n, 8, "concentration")
                      || check_size(&voidage, n, 8, "voidage"))) {
         if (!PyErr_Occurred())
             PyErr_SetString(PyExc_ValueError, "drag_terms: the law \"di_felice\" needs the concentration");
@@ -894,7 +895,7 @@ static PyObject *drag_terms(PyObject *self, PyObject *args)
     }
     if (sheltered && check_size(&y, n, 8, "y"))
         goto done;
-    if (implicit && (other.buf == NULL || lift.buf == NULL || check_size(&mass, n, 8, "mass")
+    if (implicit && (other.obj == NULL || lift.obj == NULL || check_size(&mass, n, 8, "mass")
                      || check_size(&other, 3 * n, 8, "other") || check_size(&lift, n, 8, "lift"))) {
         if (!PyErr_Occurred())
             PyErr_SetString(PyExc_ValueError, "drag_terms: the implicit drag needs the non-drag force and the lift");

@@ -185,8 +185,9 @@ def drag_terms(velocity: np.ndarray, u_f: np.ndarray, v_f: np.ndarray, mean_u: n
     """``coupler.grains.drag_terms`` (its parameters; ``scale``: the law's constant factor,
     ``drag.law_scale``; ``min_voidage``: the least voidage of the law ``"di_felice"``): the
     tuple (coefficient, target, u_mean_rel, fluctuation, voidage or None, shelter, explicit).
-    The arrays go to the loop as they are (it refuses any but C-contiguous float64: TypeError,
-    ValueError), not copied: one call fewer each per interval."""
+    The input arrays go to the loop as they are, not copied (one call fewer each per interval):
+    it refuses any but C-contiguous float64 of this machine's byte order (TypeError; numpy's
+    ValueError for an array that is not contiguous)."""
     n = velocity.shape[0]
     y, crest, trough = (None, 0.0, 0.0) if sheltering is None else sheltering
     if not (sheltering is None or crest > trough):
