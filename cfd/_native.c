@@ -10,7 +10,9 @@
  *                  (kepsilon.turbulence_source_split), the wall and lid values
  *                  (boundary.wall_turbulence, boundary.surface_dissipation), the two
  *                  implicit steps (FlowModel._scalar_step, the eps one with
- *                  operators.power_law_gradient_weight) and the floors.
+ *                  operators.power_law_gradient_weight) and the floors;
+ *   sources_pass   the checks of state.Sources._install on its block (finite, C in range,
+ *                  K >= 0), in one loop.
  *
  * The same floating-point operations in the same order as the numpy code. With nx = 1
  * every x-difference of that code is 0.0 exactly and V is 0.0 (the 1DV model keeps it so):
@@ -423,10 +425,41 @@ done:
     return result;
 }
 
+/* sources_pass(block, rows, c_row, k_row, max_c) -> bool
+ *
+ * Whether the source block of state.Sources (rows, cells) passes the checks of
+ * Sources._install, in one loop: every value finite, those of row c_row (C) in [0, max_c],
+ * those of row k_row (K) >= 0 (False for a block of no cell). */
+static PyObject *sources_pass(PyObject *self, PyObject *args)
+{
+    Py_buffer block;
+    Py_ssize_t rows, c_row, k_row;
+    double max_c;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*nnnd", &block, &rows, &c_row, &k_row, &max_c))
+        return NULL;
+    Py_ssize_t size = block.len / 8, cells = rows > 0 ? size / rows : 0;
+    if (rows < 1 || cells * rows * 8 != block.len || c_row < 0 || c_row >= rows || k_row < 0 || k_row >= rows) {
+        PyErr_SetString(PyExc_ValueError, "sources_pass: the block does not hold the rows named");
+        goto done;
+    }
+    const double *b = block.buf, *C = b + c_row * cells, *K = b + k_row * cells;
+    int pass = cells > 0;  /* no cell: numpy's minimum of nothing raises (Sources._install) */
+    for (Py_ssize_t q = 0; pass && q < size; q++)
+        pass = isfinite(b[q]);
+    for (Py_ssize_t q = 0; pass && q < cells; q++)
+        pass = C[q] >= 0.0 && C[q] <= max_c && K[q] >= 0.0;
+    result = PyBool_FromLong(pass);
+done:
+    PyBuffer_Release(&block);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"complete_1dv", complete_1dv, METH_VARARGS, "solver.FlowModel._complete_step on one column (nx = 1)"},
     {"momentum_1dv", momentum_1dv, METH_VARARGS, "step 1 of solver.FlowModel.begin_step on one column (nx = 1)"},
     {"momentum_terms_1dv", momentum_terms_1dv, METH_VARARGS, "solver.FlowModel.momentum_terms on one column"},
+    {"sources_pass", sources_pass, METH_VARARGS, "the checks of state.Sources._install"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -8,7 +8,9 @@ interpreter's code and data are out of the caches); ``_native.c`` holds the same
 compiled (0.07 ms), with the same floating-point operations in the same order (it says where
 the C library's log and pow may differ from numpy's in the last bit): the momentum predictor
 (``momentum_1dv``), the momentum terms of a state (``momentum_terms_1dv``) and k and eps
-(``complete_1dv``). The step calls them when ``enabled`` and nx = 1.
+(``complete_1dv``). The step calls them when ``enabled`` and nx = 1. ``state.Sources`` checks
+its fields in one compiled loop when ``enabled`` (``sources_pass``; 18 us in numpy's four
+reductions for a column of 32 cells, warm).
 
 The extension is built by ``pip install`` with bedload's other compiled loops (``setup.py``,
 optional). ``enabled`` is True when it is built; ``coupling.kernels.native`` sets it with its
@@ -92,3 +94,10 @@ def momentum_terms_1dv(viscosity: float, nu_t, U1, u_star) -> tuple[np.ndarray, 
     c_wall = _native.momentum_terms_1dv(viscosity, np.ascontiguousarray(nu_t, dtype=float), float(U1[0]),
                                         float(u_star[0]), gamma, corner)
     return gamma, corner, np.array([c_wall])
+
+
+def sources_pass(block: np.ndarray, c_row: int, k_row: int, max_solid_fraction: float) -> bool:
+    """Whether the C-contiguous float64 source block (rows, ny, nx) of ``state.Sources`` passes
+    its checks: every value finite, row ``c_row`` (C) in [0, ``max_solid_fraction``], row
+    ``k_row`` (K) >= 0 (``Sources._install``, which says what fails when one does not)."""
+    return _native.sources_pass(block, block.shape[0], c_row, k_row, max_solid_fraction)

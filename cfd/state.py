@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfd import native
 from cfd.grid import Grid
 
 #: Random close packing of spheres, the one cap of the solid fraction C for the fluid and
@@ -46,6 +47,7 @@ MAX_SOLID_FRACTION = 0.64
 
 #: The fields of :class:`Sources`, in the order of its constructor.
 SOURCE_FIELDS = ("F_x", "F_y", "S_k", "C", "K", "U_p", "V_p")
+_C_ROW, _K_ROW = SOURCE_FIELDS.index("C"), SOURCE_FIELDS.index("K")
 
 
 def _frozen_array(a: np.ndarray) -> np.ndarray:
@@ -186,6 +188,9 @@ class Sources:
         block.setflags(write=False)
         for i, name in enumerate(SOURCE_FIELDS):
             object.__setattr__(self, name, block[i])  # a read-only view of the block
+        if native.enabled and block.flags.c_contiguous and native.sources_pass(block, _C_ROW, _K_ROW,
+                                                                               MAX_SOLID_FRACTION):
+            return  # the checks below, in one compiled loop; they say what fails
         if not _finite(block):
             name = next(name for name in SOURCE_FIELDS if not _finite(getattr(self, name)))
             raise ValueError(f"Sources.{name} holds non-finite values: must be finite")

@@ -86,9 +86,9 @@ from coupling.coupler.timing import Timings
 from coupling.engine.bed import BED_TYPE, MOBILE_TYPE, BedFacts, FluidFacts, GranularBed
 from coupling.engine.liggghts import Liggghts
 from coupling.kernels.dispersion import EddyDispersion, particle_turbulence_source
-from coupling.kernels.drag import drag_coefficient, terminal_velocity_scale
-from coupling.kernels.exchange import (interpolate_stack, projection_stencil, sheltered_drag, sheltering_factor,
-                                      sphere_volume_in_cells)
+from coupling.kernels.drag import DragLaw, drag_coefficient, law_scale, terminal_velocity_scale
+from coupling.kernels.exchange import (ProjectionStencil, column_stencil_geometry, interpolate_stack,
+                                      projection_stencil, sheltered_drag, sheltering_factor, sphere_volume_in_cells)
 from coupling.kernels import native
 from coupling.kernels.handover import hand_over
 from coupling.kernels.lift import shear_lift_force
@@ -274,9 +274,8 @@ class Coupler:
         weights [m/s], shape (n, 2), the step in progress and, in serial runs, what completes
         its sources beside the DEM (``_add_turbulence_source``; None: they are complete)."""
         with self.timings.timer("exchange"):
-            weights, drag_weights = self._stencils(grains)
             work_later = self.worker is not None  # without the worker (MPI): one reduction of all
-            a = self._set_fluid_sources(grains, drag, weights, drag_weights, work_later=work_later)
+            weights, drag_weights, a = self._project_sources(grains, drag, work_later=work_later)
         with self.timings.timer("fluid"):
             self._step_wall_drag = self._wall_drag()
             flow_step = self.flow.begin_step(self.interval, self.sources)
@@ -316,8 +315,7 @@ class Coupler:
                                        self._step_wall_drag)
         else:
             with timings.timer("exchange"):
-                weights, drag_weights = self._stencils(grains)
-                self._set_fluid_sources(grains, drag, weights, drag_weights)
+                self._project_sources(grains, drag)
             with timings.timer("fluid"):
                 wall_drag = self._wall_drag()
                 self.flow.advance(self.interval, self.sources)
@@ -570,10 +568,76 @@ class Coupler:
         self._dem_time0 += steps * self.case.dem.timestep
 
     # -- steps 5-6 ------------------------------------------------------------------------
+    def _project_sources(self, grains: _Grains, drag: _Drag, work_later: bool = False):
+        """Steps 5-6: the projection stencils (``_stencils``) and the fluid's sources from them
+        (``_set_fluid_sources``, which says what ``work_later`` does). Returns the stencils of
+        the grains and of their drag and the weight of the interval in the averages. On a grid
+        of one column with the compiled loops, two of them do both (``_project_sources_1dv``)."""
+        if self._compiled_1dv:
+            return self._project_sources_1dv(grains, drag, work_later)
+        weights, drag_weights = self._stencils(grains)
+        return weights, drag_weights, self._set_fluid_sources(grains, drag, weights, drag_weights, work_later)
+
+    @property
+    def _compiled_1dv(self) -> bool:
+        """Whether steps 5-6 run in the compiled loops of a grid of one column (``native.enabled``,
+        nx = 1, a drag law they have)."""
+        return native.enabled and self.grid.nx == 1 and self.case.particles.drag_law in native.LAW_CODES
+
+    def _project_sources_1dv(self, grains: _Grains, drag: _Drag, work_later: bool):
+        """``_stencils`` and ``_set_fluid_sources`` on a grid of one column in two compiled loops,
+        the same numbers to the bit: ``native.source_cells`` (the stencils, the per-grain
+        columns and their projection) before the sum over the ranks, ``native.source_block``
+        (the averages, C and the source block) after it."""
+        d = self.case.particles.diameter
+        two_way = self.fluid_first
+        setup = self.needs_setup
+        share = 1.0 if setup else (self.n_steps - 0.5) / self.n_steps
+        faces, folded, capacity = column_stencil_geometry(self.grid, d)
+        y_drag = None if grains.y_drag is grains.y else grains.y_drag
+        index, weight, drag_index, drag_weight, cells = native.source_cells(
+            faces, folded, grains.y, y_drag, d, self.grid.y_bottom, self.grid.depth, capacity, drag.coefficient,
+            drag.target, drag.previous, drag.explicit, drag.u_mean_rel, drag.fluctuation, drag.voidage, two_way,
+            setup, self._work_kind(len(grains.ids), work_later), share, 0.5 / self.n_steps, self.grain_volume,
+            *self._compiled_drag_law(), self.drag_scale)
+        cells = self.ranks.sum(cells)
+        weights = ProjectionStencil(index, weight, self.grid.ny)
+        drag_weights = weights if y_drag is None else ProjectionStencil(drag_index, drag_weight, self.grid.ny)
+        average = self.source_average
+        a = average.weight
+        out = native.source_block(cells, two_way, a, average.volume, None if work_later else average.work,
+                                  self.frozen_volume, self.volumes, self._minus_volumes, self._rho_volumes,
+                                  MAX_SOLID_FRACTION)
+        average.started = True  # as add_volume and add_work set it
+        if two_way:
+            self.concentration = out[3]  # the block's C
+            self.sources = Sources.from_block(out)
+        else:
+            self.concentration = out
+            self.sources = self._clear_water
+        return weights, drag_weights, a
+
+    def _compiled_drag_law(self) -> tuple[str, float, float, float]:
+        """The drag law as the compiled loops take it (``native.drag_coefficient``): its name,
+        constant factor (``drag.law_scale``), C_Dinf and the viscosity nu [m2/s]."""
+        law, flow = DragLaw.coerce(self.case.particles.drag_law), self.case.flow
+        return law.name, law_scale(law, flow.density, flow.viscosity), law.c_d_infinity, flow.viscosity
+
+    def _work_fed_back(self, n: int) -> bool:
+        """Whether the rate of work of the fluctuating drag of ``n`` grains goes to the fluid
+        (two-way coupling, with the eddy dispersion, and grains)."""
+        return bool(self.case.coupling.two_way and self.case.dispersion.enabled and n)
+
+    def _work_kind(self, n: int, work_later: bool) -> int:
+        """``work`` of the compiled loops of ``_project_sources_1dv``: left for later, zero or computed."""
+        if work_later:
+            return native.WORK_LATER
+        return native.WORK_COMPUTED if self._work_fed_back(n) else native.WORK_ZERO
+
     def _turbulence_work(self, drag: _Drag, n: int) -> np.ndarray:
         """Rate of work of the fluctuating drag per grain [W] (DESIGN 3; zero when it is not
         fed back to the fluid)."""
-        if not (self.case.coupling.two_way and self.case.dispersion.enabled and n):
+        if not self._work_fed_back(n):
             return np.zeros(n)
         p, flow = self.case.particles, self.case.flow
         work = particle_turbulence_source(drag.u_mean_rel[:, :2], drag.fluctuation,
@@ -683,11 +747,19 @@ class Coupler:
         left out, projected and averaged as it would have been there (``a``: the weight it
         returned); sets it in ``sources`` and returns S_k [m2/s3] (serial runs only)."""
         n = len(grains.ids)
-        cells = weights.project(self._turbulence_work(drag, n)[:, None]).reshape(self.grid.ny, self.grid.nx, 1)
-        if self.case.coupling.x_average_sources and self.grid.nx > 1:
-            cells = x_average(cells)
-        work = self.source_average.add_work(cells[..., 0], a)
-        S_k = work / self._rho_volumes
+        if self._compiled_1dv:  # the same numbers to the bit in one compiled loop
+            work = native.WORK_COMPUTED if self._work_fed_back(n) else native.WORK_ZERO
+            law, scale, c_d_infinity, viscosity = self._compiled_drag_law()
+            S_k = native.turbulence_source(weights.index, weights.weight, drag.u_mean_rel, drag.fluctuation,
+                                           drag.voidage, work, law, scale, self.case.particles.diameter, c_d_infinity,
+                                           viscosity, self.drag_scale, a, self.source_average.work, self._rho_volumes)
+            self.source_average.started = True  # as add_work sets it
+        else:
+            cells = weights.project(self._turbulence_work(drag, n)[:, None]).reshape(self.grid.ny, self.grid.nx, 1)
+            if self.case.coupling.x_average_sources and self.grid.nx > 1:
+                cells = x_average(cells)
+            work = self.source_average.add_work(cells[..., 0], a)
+            S_k = work / self._rho_volumes
         self.sources = replace(self.sources, S_k=S_k)
         return self.sources.S_k
 

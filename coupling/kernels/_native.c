@@ -127,6 +127,41 @@ done:
     return result;
 }
 
+/* The entries of stencil_rows (which says what the arguments are) of n grains at heights yp
+ * on a one-column grid of ny cells into ix, w (capacity, n), rows [0, span); lo_hi: scratch
+ * of 2 n. Returns the span, or -span, writing nothing, when it exceeds the capacity. */
+static Py_ssize_t column_stencil(const double *fa, const double *ff, Py_ssize_t ny, const double *yp, Py_ssize_t n,
+                                 double d, double y_bottom, double depth, Py_ssize_t *lo_hi, Py_ssize_t capacity,
+                                 Py_ssize_t *ix, double *w)
+{
+    Py_ssize_t nf = ny + 1;
+    double half = 0.5 * d, y_min = y_bottom - half, y_max = depth + half;
+    Py_ssize_t span = 0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double y_c = np_min(np_max(yp[p], y_min), y_max);
+        Py_ssize_t j_lo = last_below(fa, nf, y_c - half), j_hi = last_below(fa, nf, y_c + half);
+        j_lo = j_lo < 0 ? 0 : (j_lo > ny - 1 ? ny - 1 : j_lo);
+        j_hi = j_hi < 0 ? 0 : (j_hi > ny - 1 ? ny - 1 : j_hi);
+        lo_hi[2 * p] = j_lo;
+        lo_hi[2 * p + 1] = j_hi;
+        if (j_hi - j_lo + 1 > span)
+            span = j_hi - j_lo + 1;
+    }
+    if (span > capacity)
+        return -span;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double y_c = np_min(np_max(yp[p], y_min), y_max);
+        double lo = y_c - half, hi = y_c + half;
+        Py_ssize_t j_lo = lo_hi[2 * p], j_hi = lo_hi[2 * p + 1];
+        for (Py_ssize_t k = 0; k < span; k++) {
+            Py_ssize_t j = j_lo + k, jj = j < ny - 1 ? j : ny - 1;
+            ix[k * n + p] = jj;
+            w[k * n + p] = j <= j_hi ? (np_min(hi, ff[jj + 1]) - np_max(lo, ff[jj])) / d : 0.0;
+        }
+    }
+    return span;
+}
+
 /* stencil_rows(faces, folded, y, d, y_bottom, depth, index, weight) -> span
  *
  * The projection entries of grains at heights y (n,) of diameter d on a one-column grid of
@@ -151,41 +186,13 @@ static PyObject *stencil_rows(PyObject *self, PyObject *args)
     if (check_size(&folded, nf, 8, "folded") || check_size(&index, capacity * n, sizeof(Py_ssize_t), "index")
             || check_size(&weight, capacity * n, 8, "weight"))
         goto done;
-    const double *fa = faces.buf, *ff = folded.buf, *yp = y.buf;
-    double half = 0.5 * d, y_min = y_bottom - half, y_max = depth + half;
     lo_hi = PyMem_Malloc(2 * (size_t)(n ? n : 1) * sizeof(Py_ssize_t));
     if (lo_hi == NULL) {
         PyErr_NoMemory();
         goto done;
     }
-    Py_ssize_t span = 0;
-    for (Py_ssize_t p = 0; p < n; p++) {
-        double y_c = np_min(np_max(yp[p], y_min), y_max);
-        Py_ssize_t j_lo = last_below(fa, nf, y_c - half), j_hi = last_below(fa, nf, y_c + half);
-        j_lo = j_lo < 0 ? 0 : (j_lo > ny - 1 ? ny - 1 : j_lo);
-        j_hi = j_hi < 0 ? 0 : (j_hi > ny - 1 ? ny - 1 : j_hi);
-        lo_hi[2 * p] = j_lo;
-        lo_hi[2 * p + 1] = j_hi;
-        if (j_hi - j_lo + 1 > span)
-            span = j_hi - j_lo + 1;
-    }
-    if (span > capacity) {
-        result = PyLong_FromSsize_t(-span);
-        goto done;
-    }
-    Py_ssize_t *ix = index.buf;
-    double *w = weight.buf;
-    for (Py_ssize_t p = 0; p < n; p++) {
-        double y_c = np_min(np_max(yp[p], y_min), y_max);
-        double lo = y_c - half, hi = y_c + half;
-        Py_ssize_t j_lo = lo_hi[2 * p], j_hi = lo_hi[2 * p + 1];
-        for (Py_ssize_t k = 0; k < span; k++) {
-            Py_ssize_t j = j_lo + k, jj = j < ny - 1 ? j : ny - 1;
-            ix[k * n + p] = jj;
-            w[k * n + p] = j <= j_hi ? (np_min(hi, ff[jj + 1]) - np_max(lo, ff[jj])) / d : 0.0;
-        }
-    }
-    result = PyLong_FromSsize_t(span);
+    result = PyLong_FromSsize_t(column_stencil(faces.buf, folded.buf, ny, y.buf, n, d, y_bottom, depth, lo_hi,
+                                               capacity, index.buf, weight.buf));
 done:
     PyMem_Free(lo_hi);
     PyBuffer_Release(&faces);
@@ -194,6 +201,18 @@ done:
     PyBuffer_Release(&index);
     PyBuffer_Release(&weight);
     return result;
+}
+
+/* column c of out (n_cells, m) += W.T @ column c of values (n, m), W given by its entries
+ * ix, w (slots, n): the sum over the grains in increasing order, slot by slot within a grain */
+static void project_column(const Py_ssize_t *ix, const double *w, Py_ssize_t slots, Py_ssize_t n, const double *v,
+                           Py_ssize_t m, Py_ssize_t c, double *o)
+{
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double value = v[p * m + c];
+        for (Py_ssize_t s = 0; s < slots; s++)
+            o[ix[s * n + p] * m + c] += value * w[s * n + p];
+    }
 }
 
 /* project(index, weight, values, out): out (n_cells, m) = W.T @ values (n, m), W given by
@@ -221,11 +240,7 @@ static PyObject *project(PyObject *self, PyObject *args)
     }
     memset(o, 0, (size_t)(n_cells * m) * sizeof(double));
     for (Py_ssize_t c = 0; c < m; c++)
-        for (Py_ssize_t p = 0; p < n; p++) {
-            double value = v[p * m + c];
-            for (Py_ssize_t s = 0; s < slots; s++)
-                o[ix[s * n + p] * m + c] += value * w[s * n + p];
-        }
+        project_column(ix, w, slots, n, v, m, c, o);
     result = Py_None;
     Py_INCREF(result);
 done:
@@ -313,6 +328,38 @@ static double standard_times_reynolds(double re)
     return re * pow(10.0, s);
 }
 
+/* beta = |F_D| / |u_r| of n grains [kg/s] for u (n, components) into out (the loop of
+ * drag_coefficient, which says what the arguments are); -1 with a ValueError when a voidage
+ * (law 2) lies outside (0, 1] */
+static int drag_betas(const double *ur, Py_ssize_t n, Py_ssize_t components, int law, double scale, double d,
+                      double cdinf, double nu, const double *a, double *o)
+{
+    double scale_d = scale * d, cdinf_d = cdinf * d, stokes = 24.0 * nu;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        const double *r = ur + p * components;
+        double sq = r[0] * r[0];
+        for (Py_ssize_t k = 1; k < components; k++)
+            sq += r[k] * r[k];
+        double speed = sqrt(sq);
+        if (law == 0) {
+            o[p] = scale_d * (cdinf_d * speed + stokes);
+        } else if (law == 1) {
+            o[p] = scale_d * standard_times_reynolds(speed * d / nu);
+        } else {
+            double ap = a[p];
+            if (!(ap > 0.0) || ap > 1.0) {
+                PyErr_SetString(PyExc_ValueError, "voidage must lie in (0, 1] at every grain");
+                return -1;
+            }
+            double re_s = ap * speed * d / nu;
+            double t = 1.5 - log10(re_s);
+            double chi = 3.7 - 0.65 * exp(-0.5 * (t * t));
+            o[p] = scale_d * pow(ap, 1.0 - chi) * (0.3969 * re_s + 6.048 * sqrt(re_s) + 23.04);
+        }
+    }
+    return 0;
+}
+
 /* drag_coefficient(u_rel, components, law, scale, d, cdinf, viscosity, voidage, out)
  *
  * beta = |F_D| / |u_r| of each grain [kg/s] for u_rel (n, components); law 0 "reference"
@@ -341,31 +388,8 @@ static PyObject *drag_coefficient(PyObject *self, PyObject *args)
         if (check_size(&alpha, n, 8, "voidage"))
             goto done;
     }
-    const double *ur = u.buf, *a = alpha.buf;
-    double *o = out.buf;
-    double scale_d = scale * d, cdinf_d = cdinf * d, stokes = 24.0 * nu;
-    for (Py_ssize_t p = 0; p < n; p++) {
-        const double *r = ur + p * components;
-        double sq = r[0] * r[0];
-        for (Py_ssize_t k = 1; k < components; k++)
-            sq += r[k] * r[k];
-        double speed = sqrt(sq);
-        if (law == 0) {
-            o[p] = scale_d * (cdinf_d * speed + stokes);
-        } else if (law == 1) {
-            o[p] = scale_d * standard_times_reynolds(speed * d / nu);
-        } else {
-            double ap = a[p];
-            if (!(ap > 0.0) || ap > 1.0) {
-                PyErr_SetString(PyExc_ValueError, "voidage must lie in (0, 1] at every grain");
-                goto done;
-            }
-            double re_s = ap * speed * d / nu;
-            double t = 1.5 - log10(re_s);
-            double chi = 3.7 - 0.65 * exp(-0.5 * (t * t));
-            o[p] = scale_d * pow(ap, 1.0 - chi) * (0.3969 * re_s + 6.048 * sqrt(re_s) + 23.04);
-        }
-    }
+    if (drag_betas(u.buf, n, components, law, scale, d, cdinf, nu, alpha.buf, out.buf) < 0)
+        goto done;
     result = Py_None;
     Py_INCREF(result);
 done:
@@ -786,6 +810,339 @@ done:
     return result;
 }
 
+/* The rate of work of the fluctuating drag of n grains [W] into out (n,): dispersion.
+ * particle_turbulence_source of the x and y of u_mean_rel (n, 3) and the fluctuations
+ * fluctuation (n, 2) with the law of drag_betas (voidage: law 2), times drag_scale unless it
+ * is 1 (Coupler._turbulence_work); scratch: 6 n. -1 with a ValueError for a voidage outside
+ * (0, 1]. */
+static int grain_work(const double *umr, const double *fl, Py_ssize_t n, int law, double scale, double d,
+                      double cdinf, double nu, const double *voidage, double drag_scale, double *scratch, double *out)
+{
+    double *u_total = scratch, *u_mean = scratch + 2 * n, *b_total = scratch + 4 * n, *b_mean = scratch + 5 * n;
+    for (Py_ssize_t p = 0; p < n; p++)
+        for (int c = 0; c < 2; c++) {
+            u_mean[2 * p + c] = umr[3 * p + c];
+            u_total[2 * p + c] = umr[3 * p + c] + fl[2 * p + c];
+        }
+    if (drag_betas(u_total, n, 2, law, scale, d, cdinf, nu, voidage, b_total) < 0
+            || drag_betas(u_mean, n, 2, law, scale, d, cdinf, nu, voidage, b_mean) < 0)
+        return -1;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        /* f_total - f_mean, with f = beta u_r */
+        double f_x = b_total[p] * u_total[2 * p] - b_mean[p] * u_mean[2 * p];
+        double f_y = b_total[p] * u_total[2 * p + 1] - b_mean[p] * u_mean[2 * p + 1];
+        double s = -(fl[2 * p] * f_x + fl[2 * p + 1] * f_y);
+        out[p] = drag_scale != 1.0 ? s * drag_scale : s;
+    }
+    return 0;
+}
+
+/* A buffer argument that may be None (then buf stays NULL); -1 on failure */
+static int optional_buffer(PyObject *object, Py_buffer *view, int flags)
+{
+    if (object == Py_None)
+        return 0;
+    return PyObject_GetBuffer(object, view, flags);
+}
+
+static void release_optional(Py_buffer *view)
+{
+    if (view->obj != NULL)
+        PyBuffer_Release(view);
+}
+
+/* source_cells(faces, folded, y, y_drag, d, y_bottom, depth, index, weight, drag_index, drag_weight,
+ *              coefficient, target, previous, explicit, u_mean_rel, fluctuation, voidage,
+ *              two_way, setup, work, share, half_kick, grain_volume, law, scale, cdinf, nu, drag_scale,
+ *              out) -> (span, drag_span)
+ *
+ * coupler.Coupler._stencils and _set_fluid_sources up to the sum over the ranks, on a grid of
+ * one column (nx = 1) of ny cells (faces, folded: those of stencil_rows):
+ *  - the projection entries of the n grains at heights y into index, weight (capacity, n)
+ *    rows [0, span) (stencil_rows), and of y_drag (where the drag samples the fluid; None:
+ *    y's) into drag_index, drag_weight rows [0, drag_span);
+ *  - the per-grain columns of _set_fluid_sources: two_way, K = share beta, pull_x = K t_x and
+ *    kick_x = (0, after a setup, or previous_x half_kick) + share explicit_x, else zeros; the
+ *    grain volume; with work = 1 the rate of work of the fluctuating drag (grain_work, law
+ *    code, scale, cdinf, nu as drag_coefficient takes them, voidage for law 2), with work = 0
+ *    zeros, with work = -1 no column (left for later);
+ *  - their projection into out (ny, m), m = 4 or 5 columns K, pull_x, kick_x, volume[, work],
+ *    the first three with the drag's entries (ProjectionStencil.project: project_column).
+ * coefficient (n,), target, previous, explicit, u_mean_rel (n, 3), fluctuation (n, 2) are
+ * _Drag's. When a span exceeds the capacity it is returned negative, and out is not written
+ * (the caller grows the arrays and calls again; drag_span is span's when span did not fit). */
+static PyObject *source_cells(PyObject *self, PyObject *args)
+{
+    Py_buffer faces, folded, y, y_drag = {0}, index, weight, drag_index = {0}, drag_weight = {0};
+    Py_buffer coefficient, target, previous, explicit_, u_mean_rel, fluctuation, voidage = {0}, out;
+    PyObject *y_drag_object, *drag_index_object, *drag_weight_object, *voidage_object;
+    double d, y_bottom, depth, share, half_kick, grain_volume, scale, cdinf, nu, drag_scale;
+    int two_way, setup, work, law;
+    PyObject *result = NULL;
+    char *scratch = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*Odddw*w*OOy*y*y*y*y*y*Oiiidddiddddw*", &faces, &folded, &y, &y_drag_object,
+                          &d, &y_bottom, &depth, &index, &weight, &drag_index_object, &drag_weight_object,
+                          &coefficient, &target, &previous, &explicit_, &u_mean_rel, &fluctuation, &voidage_object,
+                          &two_way, &setup, &work, &share, &half_kick, &grain_volume, &law, &scale, &cdinf, &nu,
+                          &drag_scale, &out))
+        return NULL;
+    if (optional_buffer(y_drag_object, &y_drag, PyBUF_SIMPLE) < 0
+            || optional_buffer(drag_index_object, &drag_index, PyBUF_WRITABLE) < 0
+            || optional_buffer(drag_weight_object, &drag_weight, PyBUF_WRITABLE) < 0
+            || optional_buffer(voidage_object, &voidage, PyBUF_SIMPLE) < 0)
+        goto done;
+    Py_ssize_t nf = faces.len / 8, ny = nf - 1, n = y.len / 8, m = work < 0 ? 4 : 5;
+    Py_ssize_t capacity = n ? weight.len / 8 / n : 0;
+    int separate = y_drag.obj != NULL;
+    if (ny < 1) {
+        PyErr_SetString(PyExc_ValueError, "source_cells: no cell (fewer than two faces)");
+        goto done;
+    }
+    if (separate != (drag_index.obj != NULL) || separate != (drag_weight.obj != NULL)) {
+        PyErr_SetString(PyExc_ValueError, "source_cells: y_drag, drag_index and drag_weight go together");
+        goto done;
+    }
+    if (work > 0 && law == 2 && voidage.obj == NULL) {
+        PyErr_SetString(PyExc_ValueError, "drag law 'di_felice' needs the voidage (1 - C) at each grain");
+        goto done;
+    }
+    if (law < 0 || law > 2) {
+        PyErr_Format(PyExc_ValueError, "source_cells: unknown law code %d (0, 1 or 2)", law);
+        goto done;
+    }
+    if (check_size(&folded, nf, 8, "folded") || check_size(&index, capacity * n, sizeof(Py_ssize_t), "index")
+            || check_size(&weight, capacity * n, 8, "weight") || check_size(&coefficient, n, 8, "coefficient")
+            || check_size(&target, 3 * n, 8, "target") || check_size(&previous, 3 * n, 8, "previous")
+            || check_size(&explicit_, 3 * n, 8, "explicit") || check_size(&u_mean_rel, 3 * n, 8, "u_mean_rel")
+            || check_size(&fluctuation, 2 * n, 8, "fluctuation") || check_size(&out, ny * m, 8, "out"))
+        goto done;
+    if (separate && (check_size(&y_drag, n, 8, "y_drag")
+                     || check_size(&drag_index, capacity * n, sizeof(Py_ssize_t), "drag_index")
+                     || check_size(&drag_weight, capacity * n, 8, "drag_weight")))
+        goto done;
+    if (voidage.obj != NULL && check_size(&voidage, n, 8, "voidage"))
+        goto done;
+    /* the stencils' j_lo, j_hi (2 n), the per-grain columns (n m), grain_work's scratch (6 n) and work (n) */
+    scratch = PyMem_Malloc((size_t)n * (2 * sizeof(Py_ssize_t) + (size_t)(m + 7) * sizeof(double)) + 1);
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_ssize_t *lo_hi = (Py_ssize_t *)scratch;
+    double *values = (double *)(lo_hi + 2 * n), *work_scratch = values + n * m;
+    Py_ssize_t *ix = index.buf, *drag_ix = separate ? drag_index.buf : ix;
+    double *w = weight.buf, *drag_w = separate ? drag_weight.buf : w;
+    Py_ssize_t span = column_stencil(faces.buf, folded.buf, ny, y.buf, n, d, y_bottom, depth, lo_hi, capacity, ix, w);
+    Py_ssize_t drag_span = span;
+    if (separate && span >= 0)
+        drag_span = column_stencil(faces.buf, folded.buf, ny, y_drag.buf, n, d, y_bottom, depth, lo_hi, capacity,
+                                   drag_ix, drag_w);
+    if (span < 0 || drag_span < 0) {
+        result = Py_BuildValue("nn", span, drag_span);
+        goto done;
+    }
+    /* the per-grain columns (n, m), as _set_fluid_sources fills them */
+    const double *beta = coefficient.buf, *t = target.buf, *prev = previous.buf, *ex = explicit_.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double *row = values + p * m;
+        if (two_way) {
+            double K = share * beta[p];
+            row[0] = K;
+            row[1] = K * t[3 * p];
+            double kick = setup ? 0.0 : prev[3 * p] * half_kick;
+            kick += share * ex[3 * p];
+            row[2] = kick;
+        } else {  /* the grains do not act on the fluid */
+            row[0] = row[1] = row[2] = 0.0;
+        }
+        row[3] = grain_volume;
+    }
+    if (work > 0) {
+        double *grain = work_scratch + 6 * n;
+        if (grain_work(u_mean_rel.buf, fluctuation.buf, n, law, scale, d, cdinf, nu, voidage.buf, drag_scale,
+                       work_scratch, grain))
+            goto done;
+        for (Py_ssize_t p = 0; p < n; p++)
+            values[p * m + 4] = grain[p];
+    } else if (work == 0) {  /* the work is not fed back */
+        for (Py_ssize_t p = 0; p < n; p++)
+            values[p * m + 4] = 0.0;
+    }
+    double *o = out.buf;
+    memset(o, 0, (size_t)(ny * m) * sizeof(double));
+    for (Py_ssize_t c = 0; c < m; c++) {
+        if (c < 3)
+            project_column(drag_ix, drag_w, drag_span, n, values, m, c, o);
+        else
+            project_column(ix, w, span, n, values, m, c, o);
+    }
+    result = Py_BuildValue("nn", span, drag_span);
+done:
+    PyMem_Free(scratch);
+    PyBuffer_Release(&faces);
+    PyBuffer_Release(&folded);
+    PyBuffer_Release(&y);
+    release_optional(&y_drag);
+    PyBuffer_Release(&index);
+    PyBuffer_Release(&weight);
+    release_optional(&drag_index);
+    release_optional(&drag_weight);
+    PyBuffer_Release(&coefficient);
+    PyBuffer_Release(&target);
+    PyBuffer_Release(&previous);
+    PyBuffer_Release(&explicit_);
+    PyBuffer_Release(&u_mean_rel);
+    PyBuffer_Release(&fluctuation);
+    release_optional(&voidage);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* numpy's clip of a float64 array (numpy 2.4: NaN stays NaN, -0.0 above a lower bound of 0.0
+ * stays -0.0; tests/test_kernels_native.py) */
+static inline double np_clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* source_block(cells, two_way, a, volume, work, frozen, V, minus_V, rho_V, max_c, out)
+ *
+ * coupler.Coupler._set_fluid_sources after the sum over the ranks, on a grid of one column of
+ * ny cells. cells (ny, m): source_cells' columns summed over the ranks (m = 5 with the work,
+ * 4 without: left for later, work None). The averages of SourceAverage.add_volume and
+ * add_work with the weight a, in place in volume and work (ny,): A += a (X - A); C =
+ * cell_concentration(volume + frozen, V) (clipped to [0, max_c]). two_way: out (7, ny) the
+ * source block in the order of cfd.state.SOURCE_FIELDS, F_x = kick_x / minus_V, F_y = 0,
+ * S_k = work / rho_V (0 without the work), C, K = K / V, U_p = (pull_x / V) / K where K > 0
+ * (else 0), V_p = 0; else out (ny,) C. */
+static PyObject *source_block(PyObject *self, PyObject *args)
+{
+    Py_buffer cells, volume, work = {0}, frozen, V, minus_V, rho_V, out;
+    PyObject *work_object;
+    int two_way;
+    double a, max_c;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*idw*Oy*y*y*y*dw*", &cells, &two_way, &a, &volume, &work_object, &frozen, &V,
+                          &minus_V, &rho_V, &max_c, &out))
+        return NULL;
+    if (optional_buffer(work_object, &work, PyBUF_WRITABLE) < 0)
+        goto done;
+    Py_ssize_t ny = volume.len / 8, m = work.obj != NULL ? 5 : 4;
+    if (check_size(&cells, ny * m, 8, "cells") || (work.obj != NULL && check_size(&work, ny, 8, "work"))
+            || check_size(&frozen, ny, 8, "frozen") || check_size(&V, ny, 8, "V")
+            || check_size(&minus_V, ny, 8, "minus_V") || check_size(&rho_V, ny, 8, "rho_V")
+            || check_size(&out, two_way ? 7 * ny : ny, 8, "out"))
+        goto done;
+    const double *x = cells.buf, *fr = frozen.buf, *vol = V.buf, *minus = minus_V.buf, *rho_vol = rho_V.buf;
+    double *av = volume.buf, *aw = work.buf, *o = out.buf;
+    double *F_x = o, *F_y = o + ny, *S_k = o + 2 * ny, *C = two_way ? o + 3 * ny : o, *K = o + 4 * ny,
+        *U_p = o + 5 * ny, *V_p = o + 6 * ny;
+    for (Py_ssize_t j = 0; j < ny; j++) {
+        const double *row = x + j * m;  /* K, pull_x, kick_x, volume[, work] */
+        av[j] += a * (row[3] - av[j]);
+        if (aw != NULL)
+            aw[j] += a * (row[4] - aw[j]);
+        C[j] = np_clip((av[j] + fr[j]) / vol[j], 0.0, max_c);
+        if (!two_way)
+            continue;
+        F_x[j] = row[2] / minus[j];  /* -kick / V as kick / (-V): the same number */
+        F_y[j] = 0.0;  /* the 1DV fluid has no V equation */
+        S_k[j] = aw != NULL ? aw[j] / rho_vol[j] : 0.0;
+        K[j] = row[0] / vol[j];
+        U_p[j] = K[j] > 0.0 ? row[1] / vol[j] / K[j] : 0.0;
+        V_p[j] = 0.0;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&cells);
+    PyBuffer_Release(&volume);
+    release_optional(&work);
+    PyBuffer_Release(&frozen);
+    PyBuffer_Release(&V);
+    PyBuffer_Release(&minus_V);
+    PyBuffer_Release(&rho_V);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* turbulence_source(index, weight, u_mean_rel, fluctuation, voidage, work, law, scale, d, cdinf,
+ *                   nu, drag_scale, a, average, rho_V, out)
+ *
+ * coupler.Coupler._add_turbulence_source on a grid of one column of ny cells: the rate of
+ * work of the n grains (grain_work; work = 0: zeros, not fed back), projected with the
+ * entries index, weight (S, n) (project_column), averaged into average (ny,) in place
+ * (SourceAverage.add_work with the weight a) and S_k = average / rho_V into out (ny,). */
+static PyObject *turbulence_source(PyObject *self, PyObject *args)
+{
+    Py_buffer index, weight, u_mean_rel, fluctuation, voidage = {0}, average, rho_V, out;
+    PyObject *voidage_object;
+    int work, law;
+    double scale, d, cdinf, nu, drag_scale, a;
+    PyObject *result = NULL;
+    double *scratch = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*Oiiddddddw*y*w*", &index, &weight, &u_mean_rel, &fluctuation,
+                          &voidage_object, &work, &law, &scale, &d, &cdinf, &nu, &drag_scale, &a, &average, &rho_V,
+                          &out))
+        return NULL;
+    if (optional_buffer(voidage_object, &voidage, PyBUF_SIMPLE) < 0)
+        goto done;
+    Py_ssize_t n = fluctuation.len / 16, ny = average.len / 8, slots = n ? weight.len / 8 / n : 0;
+    if (check_size(&index, slots * n, sizeof(Py_ssize_t), "index") || check_size(&weight, slots * n, 8, "weight")
+            || check_size(&u_mean_rel, 3 * n, 8, "u_mean_rel") || check_size(&fluctuation, 2 * n, 8, "fluctuation")
+            || check_size(&rho_V, ny, 8, "rho_V") || check_size(&out, ny, 8, "out")
+            || (voidage.obj != NULL && check_size(&voidage, n, 8, "voidage")))
+        goto done;
+    if (law < 0 || law > 2) {
+        PyErr_Format(PyExc_ValueError, "turbulence_source: unknown law code %d (0, 1 or 2)", law);
+        goto done;
+    }
+    if (work > 0 && law == 2 && voidage.obj == NULL) {
+        PyErr_SetString(PyExc_ValueError, "drag law 'di_felice' needs the voidage (1 - C) at each grain");
+        goto done;
+    }
+    const Py_ssize_t *ix = index.buf;
+    for (Py_ssize_t q = 0; q < slots * n; q++) {
+        if (ix[q] < 0 || ix[q] >= ny) {
+            PyErr_SetString(PyExc_IndexError, "turbulence_source: a cell index lies outside the cells");
+            goto done;
+        }
+    }
+    /* grain_work's scratch (6 n), the grains' work (n), the cells' (ny) */
+    scratch = PyMem_Malloc((size_t)(7 * n + ny) * sizeof(double) + 1);
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *grain = scratch + 6 * n, *cell = grain + n;
+    if (work > 0) {
+        if (grain_work(u_mean_rel.buf, fluctuation.buf, n, law, scale, d, cdinf, nu, voidage.buf, drag_scale,
+                       scratch, grain))
+            goto done;
+    } else {
+        for (Py_ssize_t p = 0; p < n; p++)
+            grain[p] = 0.0;
+    }
+    memset(cell, 0, (size_t)ny * sizeof(double));
+    project_column(ix, weight.buf, slots, n, grain, 1, 0, cell);
+    double *aw = average.buf, *o = out.buf;
+    const double *rho_vol = rho_V.buf;
+    for (Py_ssize_t j = 0; j < ny; j++) {
+        aw[j] += a * (cell[j] - aw[j]);
+        o[j] = aw[j] / rho_vol[j];
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyMem_Free(scratch);
+    PyBuffer_Release(&index);
+    PyBuffer_Release(&weight);
+    PyBuffer_Release(&u_mean_rel);
+    PyBuffer_Release(&fluctuation);
+    release_optional(&voidage);
+    PyBuffer_Release(&average);
+    PyBuffer_Release(&rho_V);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -796,6 +1153,9 @@ static PyMethodDef methods[] = {
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
     {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
+    {"source_cells", source_cells, METH_VARARGS, "coupler.Coupler._stencils and _set_fluid_sources before the sum over the ranks (nx = 1)"},
+    {"source_block", source_block, METH_VARARGS, "coupler.Coupler._set_fluid_sources after the sum over the ranks (nx = 1)"},
+    {"turbulence_source", turbulence_source, METH_VARARGS, "coupler.Coupler._add_turbulence_source (nx = 1)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -237,6 +237,12 @@ def standard_drag_coefficient(re_p):
     return c_d[()] if np.ndim(c_d) == 0 else c_d
 
 
+def law_scale(law: DragLaw, density: float, viscosity: float) -> float:
+    """The constant factor of beta that the compiled loops of ``law`` take (``coupling.kernels.
+    native``): pi/8 rho for ``"reference"`` [kg/m3], pi/8 rho nu for the others [kg/(m s)]."""
+    return 0.125 * np.pi * density if law.name == "reference" else 0.125 * np.pi * density * viscosity
+
+
 def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "reference", voidage=None):
     """Drag coefficient of each grain beta_i = |F_D,i| / |u_r,i| >= 0 [kg/s], F_D = beta u_r.
 
@@ -255,7 +261,7 @@ def drag_coefficient(u_rel, diameter, density, viscosity, law: DragLaw | str = "
     if law.name == "di_felice" and voidage is None:
         raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
     if native.enabled and d.ndim == 0 and law.name in native.LAW_CODES:  # the same loop compiled (`native`)
-        scale = 0.125 * np.pi * density if law.name == "reference" else 0.125 * np.pi * density * viscosity
+        scale = law_scale(law, density, viscosity)
         alpha = None if voidage is None or law.name != "di_felice" else np.broadcast_to(
             np.asarray(voidage, dtype=float), u_rel.shape[:1])
         return native.drag_coefficient(u_rel, law.name, scale, float(d), law.c_d_infinity, viscosity, alpha)

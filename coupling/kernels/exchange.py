@@ -572,8 +572,8 @@ def _projection_entries(grid: Grid, x, y, diameter) -> tuple[np.ndarray, np.ndar
     if n == 0:
         return np.zeros((0, 0), dtype=np.intp), np.zeros((0, 0)), 1
     if native.enabled and nx == 1 and np.ndim(d) == 0:  # the same loop compiled (`coupling.kernels.native`)
-        jj, w_y = native.stencil_rows(grid.y_faces, _folded_faces(grid), y, d, grid.y_bottom, grid.depth,
-                                      _span_capacity(grid, d))
+        faces, folded, capacity = column_stencil_geometry(grid, d)
+        jj, w_y = native.stencil_rows(faces, folded, y, d, grid.y_bottom, grid.depth, capacity)
         return jj, w_y, 1
     half = 0.5 * d
     y_c = y.clip(grid.y_bottom - half, grid.depth + half)
@@ -598,6 +598,14 @@ def _projection_entries(grid: Grid, x, y, diameter) -> tuple[np.ndarray, np.ndar
     cols = (jj * nx)[:, None, :] + cells_x[None, :, :]
     vals = w_y[:, None, :] * weights_x[None, :, :]
     return cols.reshape(span * n_x, n), vals.reshape(span * n_x, n), n_x
+
+
+def column_stencil_geometry(grid: Grid, diameter: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """What the compiled loop of the projection entries on a grid of one column reads of the
+    grid besides ``y_bottom`` and ``depth`` (``native.stencil_rows``, ``native.source_cells``):
+    its y faces, the same folded (`_folded_faces`) and the span to allocate first for grains
+    of ``diameter`` [m] (cached)."""
+    return grid.y_faces, _folded_faces(grid), _span_capacity(grid, diameter)
 
 
 @lru_cache(maxsize=64)

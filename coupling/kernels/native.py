@@ -226,3 +226,92 @@ def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: 
         float(angle_bins_per_degree), contiguous(stokes_edges, dtype=float), impact_hist, rebound_hist, stokes_hist,
         hits)
     return (hits[:, :n_hits], bool(deferred), *sums)
+
+
+#: ``work`` of ``source_cells`` and ``turbulence_source``: the rate of work of the fluctuating
+#: drag left out (for later), zero (not fed back) or computed.
+WORK_LATER, WORK_ZERO, WORK_COMPUTED = -1, 0, 1
+
+
+def source_cells(faces: np.ndarray, folded: np.ndarray, y: np.ndarray, y_drag: np.ndarray | None, diameter: float,
+                 y_bottom: float, depth: float, capacity: int, coefficient: np.ndarray, target: np.ndarray,
+                 previous: np.ndarray, explicit: np.ndarray, u_mean_rel: np.ndarray, fluctuation: np.ndarray,
+                 voidage: np.ndarray | None, two_way: bool, setup: bool, work: int, share: float, half_kick: float,
+                 grain_volume: float, law: str, scale: float, c_d_infinity: float, viscosity: float,
+                 drag_scale: float) -> tuple:
+    """``coupler.Coupler._stencils`` and ``_set_fluid_sources`` before the sum over the ranks on
+    a grid of one column: the projection entries (index, weight), shape (span, n), of the
+    grains at heights ``y`` and of where their drag samples the fluid (``y_drag``; None: at
+    ``y``, and the same arrays are returned), and the cell totals (ny, 4 or 5) of the columns
+    K, pull_x, kick_x, volume (and the rate of work of the fluctuating drag unless ``work`` is
+    ``WORK_LATER``). ``faces``, ``folded``, ``capacity`` as ``stencil_rows`` takes them; the
+    per-grain arrays are the coupler's ``_Drag``; ``law``, ``scale``, ``c_d_infinity``,
+    ``viscosity`` as ``drag_coefficient`` takes them."""
+    contiguous = np.ascontiguousarray
+    y = contiguous(y, dtype=float)
+    y_drag = None if y_drag is None else contiguous(y_drag, dtype=float)
+    n = y.size
+    ny = faces.size - 1
+    if law == "di_felice" and voidage is None and work == WORK_COMPUTED:
+        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+    alpha = None if voidage is None or law != "di_felice" else contiguous(voidage, dtype=float)
+    arrays = [contiguous(a, dtype=float) for a in (coefficient, target, previous, explicit, u_mean_rel, fluctuation)]
+    cells = np.empty((ny, 4 if work == WORK_LATER else 5))
+    while True:
+        index = np.empty((capacity, n), dtype=np.intp)
+        weight = np.empty((capacity, n))
+        drag_index = drag_weight = None
+        if y_drag is not None:
+            drag_index = np.empty((capacity, n), dtype=np.intp)
+            drag_weight = np.empty((capacity, n))
+        span, drag_span = _native.source_cells(
+            faces, folded, y, y_drag, diameter, y_bottom, depth, index, weight, drag_index, drag_weight, *arrays,
+            alpha, int(two_way), int(setup), int(work), share, half_kick, grain_volume, LAW_CODES[law], scale,
+            c_d_infinity, viscosity, drag_scale, cells)
+        if span >= 0 and drag_span >= 0:
+            break
+        capacity = -min(span, drag_span)
+    index, weight = index[:span], weight[:span]
+    if y_drag is None:
+        return index, weight, index, weight, cells
+    return index, weight, drag_index[:drag_span], drag_weight[:drag_span], cells
+
+
+def source_block(cells: np.ndarray, two_way: bool, a: float, volume: np.ndarray, work: np.ndarray | None,
+                 frozen: np.ndarray, volumes: np.ndarray, minus_volumes: np.ndarray, rho_volumes: np.ndarray,
+                 max_solid_fraction: float) -> np.ndarray:
+    """``coupler.Coupler._set_fluid_sources`` after the sum over the ranks on a grid of one
+    column: the averages ``volume`` and (unless None: left for later) ``work`` (ny, 1) of
+    ``SourceAverage`` updated in place with the weight ``a`` from the ``cells`` of
+    ``source_cells``, and the source block (7, ny, 1) in the order of ``cfd.state.
+    SOURCE_FIELDS`` (two-way) or the solid fraction C (ny, 1) (one-way), a new array."""
+    averages = [volume] if work is None else [volume, work]
+    _refuse_other_dtypes("source_block", ("volume", "work")[:len(averages)], averages, [_FLOAT64] * len(averages))
+    ny = volume.shape[0]
+    out = np.empty((7, ny, 1) if two_way else (ny, 1))
+    contiguous = np.ascontiguousarray
+    _native.source_block(contiguous(cells, dtype=float), int(two_way), a, volume, work, contiguous(frozen, dtype=float),
+                         contiguous(volumes, dtype=float), contiguous(minus_volumes, dtype=float),
+                         contiguous(rho_volumes, dtype=float), max_solid_fraction, out)
+    return out
+
+
+def turbulence_source(index: np.ndarray, weight: np.ndarray, u_mean_rel: np.ndarray, fluctuation: np.ndarray,
+                      voidage: np.ndarray | None, work: int, law: str, scale: float, diameter: float,
+                      c_d_infinity: float, viscosity: float, drag_scale: float, a: float, average: np.ndarray,
+                      rho_volumes: np.ndarray) -> np.ndarray:
+    """``coupler.Coupler._add_turbulence_source`` on a grid of one column: the rate of work of
+    the fluctuating drag (``work``: ``WORK_COMPUTED`` or ``WORK_ZERO``) projected with the
+    entries ``index``, ``weight``, averaged into ``average`` (ny, 1) in place with the weight
+    ``a`` (``SourceAverage.add_work``); returns S_k = average / rho_volumes (ny, 1)."""
+    _refuse_other_dtypes("turbulence_source", ("average",), [average], [_FLOAT64])
+    if law == "di_felice" and voidage is None and work == WORK_COMPUTED:
+        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+    contiguous = np.ascontiguousarray
+    alpha = None if voidage is None or law != "di_felice" else contiguous(voidage, dtype=float)
+    out = np.empty(average.shape)
+    _native.turbulence_source(contiguous(index, dtype=np.intp), contiguous(weight, dtype=float),
+                              contiguous(u_mean_rel, dtype=float), contiguous(fluctuation, dtype=float), alpha,
+                              int(work), LAW_CODES[law], scale, diameter, c_d_infinity, viscosity, drag_scale, a,
+                              average, contiguous(rho_volumes, dtype=float), out)
+    return out
