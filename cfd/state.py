@@ -186,8 +186,9 @@ class Sources:
     def _install(self, block: np.ndarray) -> None:
         """Make the fields read-only views of the rows of ``block`` and check them."""
         block.setflags(write=False)
-        for i, name in enumerate(SOURCE_FIELDS):
-            object.__setattr__(self, name, block[i])  # a read-only view of the block
+        # the fields, read-only views of the rows (set past the frozen dataclass's __setattr__,
+        # as object.__setattr__ would, in one call: a coupler builds sources every interval)
+        self.__dict__.update(zip(SOURCE_FIELDS, block))
         if native.enabled and block.flags.c_contiguous and native.sources_pass(block, _C_ROW, _K_ROW,
                                                                                MAX_SOLID_FRACTION):
             return  # the checks below, in one compiled loop; they say what fails

@@ -99,3 +99,47 @@ def test_the_compiled_step_is_not_used_with_more_than_one_column(monkeypatch):
         states.append(model.state)
     assert all(np.array_equal(getattr(states[0], f), getattr(states[1], f)) for f in ("U", "V", "k", "eps", "P"))
 
+
+
+def _outcome(block: np.ndarray) -> str:
+    """What ``Sources.from_block`` makes of a copy of ``block`` (with its strides)."""
+    copy = np.empty_like(block, order="K") if block.flags.c_contiguous else np.zeros(block.shape + (2,))[..., 0]
+    copy[...] = block
+    try:
+        Sources.from_block(copy)
+    except ValueError as error:
+        return str(error)
+    return "accepted"
+
+
+def test_the_sources_checks_are_numpys(monkeypatch):
+    """``Sources`` checks its block in one compiled loop (``native.sources_pass``) when enabled:
+    it accepts what numpy's checks accept and leaves the rest to them, which name what fails:
+    a NaN or an infinity in any field, C below 0 or above 0.64, K below 0 (-0.0 and the bounds
+    themselves pass), a block of no cell (numpy's minimum of nothing); a block that is not
+    contiguous goes to numpy's checks."""
+    rng = np.random.default_rng(3)
+    good = rng.normal(size=(7, 6, 2))
+    good[3] = rng.uniform(0.0, 0.5, size=(6, 2))
+    good[4] = rng.uniform(0.0, 50.0, size=(6, 2))
+    blocks = {"good": good}
+    for row in range(7):
+        for value in (np.nan, np.inf, -np.inf):
+            blocks[f"row {row} {value}"] = good.copy()
+            blocks[f"row {row} {value}"][row, 4, 1] = value
+    for row, value in ((3, -0.1), (3, 0.7), (3, -0.0), (3, 0.64), (3, 0.0), (4, -1e-300), (4, -0.0), (4, 0.0)):
+        blocks[f"row {row} {value}"] = good.copy()
+        blocks[f"row {row} {value}"][row, 5, 0] = value
+    blocks["no cell"] = np.zeros((7, 0, 1))
+    blocks["strided"] = np.zeros((7, 6, 2, 2))[..., 0]
+    blocks["strided"][3, 2, 1] = 0.9
+    accepted = {"good", "row 3 -0.0", "row 3 0.64", "row 3 0.0", "row 4 -0.0", "row 4 0.0"}
+    for name, block in blocks.items():
+        outcomes = []
+        for enabled in (True, False):
+            monkeypatch.setattr(native, "enabled", enabled)
+            outcomes.append(_outcome(block))
+        assert outcomes[0] == outcomes[1], name
+        assert (outcomes[0] == "accepted") == (name in accepted), (name, outcomes[0])
+        if block.flags.c_contiguous:
+            assert native.sources_pass(block, 3, 4, 0.64) == (name in accepted), name

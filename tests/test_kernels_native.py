@@ -503,3 +503,217 @@ def test_particle_statistics_of_coupled_intervals_equal_numpys(tmp_path, monkeyp
             monkeypatch.setattr(native, "enabled", coupler_loops)
     assert_same_bits(stats[True].state_dict(), stats[False].state_dict())
     assert stats[False].count.sum() > 0 and stats[False].n_impacts > 0  # 11 here
+
+
+# -- steps 5-6 of a coupling interval on a grid of one column ----------------------------------
+
+class BareCoupler(Coupler):
+    """What of a coupler steps 5-6 read (``_stencils``, ``_set_fluid_sources``,
+    ``_project_sources``, ``_add_turbulence_source``), without an engine or a fluid."""
+
+    fluid_first = False  # an attribute, not the property (which asks the fluid)
+
+
+class TwoRanks:
+    """Two ranks holding the same grains: the sum over them doubles every cell total."""
+
+    serial = False
+
+    def sum(self, array):
+        return array + array
+
+
+class TamperingRanks:
+    """One rank whose reduction hands back cell totals no projection gives (a negative volume,
+    a volume above random close packing, NaN, a negative K, -0.0): what the cell tail makes of
+    them is numpy's (whatever the shape of the totals, ``(ny, nx, m)`` or ``(ny, m)``)."""
+
+    serial = True
+
+    def __init__(self, changes):
+        self.changes = changes
+
+    def sum(self, array):
+        out = np.array(array)
+        flat = out.reshape(-1, out.shape[-1])
+        for (cell, column), value in self.changes.items():
+            flat[cell, column] = value
+        return out
+
+
+def bare_coupler(grid: Grid, two_way: bool, setup: bool, law: str, dispersion: bool, drag_scale: float,
+                 started: bool, ranks=None) -> BareCoupler:
+    from coupling.coupler.ranks import Ranks
+    from coupling.coupler.sources import SourceAverage
+    from coupling.tools.common import resolve_case
+    from cfd.state import Sources
+
+    case = resolve_case("default").replace(particles={"drag_law": law}, dispersion={"enabled": dispersion},
+                                           coupling={"two_way": two_way})
+    c = object.__new__(BareCoupler)
+    c.case, c.grid, c.fluid_first, c.needs_setup, c.n_steps = case, grid, two_way, setup, 40
+    c.grain_volume, c.drag_scale = case.particles.volume, drag_scale
+    c.ranks = Ranks(None) if ranks is None else ranks
+    shape = (grid.ny, grid.nx)
+    c.source_average = SourceAverage(shape, 0.05, 0.002)
+    rng = np.random.default_rng(11)
+    if started:  # averages under way: the weight of the interval is 0.04
+        c.source_average.volume = rng.uniform(0.0, 1e-7, shape)
+        c.source_average.work = -rng.uniform(0.0, 1e-6, shape)
+        c.source_average.started = True
+    c.volumes = grid.volumes(0.04)
+    c._minus_volumes, c._rho_volumes = -c.volumes, case.flow.density * c.volumes
+    c.frozen_volume = np.zeros(shape)
+    if grid.y_bottom < 0.0:  # a deposit reaching into the lowest cells
+        c.frozen_volume[:4] = rng.uniform(0.3, 0.7, (4, 1)) * c.volumes[:4]
+    c._clear_water = c.sources = Sources.zeros(grid)
+    c.concentration = np.zeros(shape)
+    return c
+
+
+def steps_5_6_inputs(grid: Grid, n: int, sheltered: bool, law: str, dispersion: bool, seed: int = 12):
+    """n grains in the lower half of the column and below it (the upper cells get no drag:
+    K = 0, U_p where it is positive), some at faces, and their drag as ``Coupler._drag``
+    leaves it (sheltered: the drag samples the fluid at a crest, with an explicit part)."""
+    from coupling.coupler.coupler import _Drag, _Grains
+
+    rng = np.random.default_rng(seed)
+    y = rng.uniform(grid.y_bottom - 0.003, 0.5 * grid.depth, n)
+    y[:min(n, 5)] = grid.y_faces[:min(n, 5)]
+    crest = grid.y_faces[3] + 0.3 * grid.dy[3]
+    y_drag = np.maximum(y, crest) if sheltered else y
+    position = np.column_stack([rng.uniform(0.0, grid.length_x, n), y, rng.uniform(0.0, 0.04, n)])
+    grains = _Grains(np.arange(n), np.arange(1, n + 1), position[:, 0], y, position, rng.normal(size=(n, 3)),
+                     y_drag, None)
+    fluctuation = rng.normal(size=(n, 2)) * 0.05 if dispersion else np.zeros((n, 2))
+    shelter = np.where(y < crest, rng.uniform(0.2, 1.0, n), 1.0) if sheltered else np.ones(n)
+    explicit = rng.normal(size=(n, 3)) * 1e-5 * (shelter < 1.0)[:, None] if sheltered else np.zeros((n, 3))
+    drag = _Drag(rng.uniform(1e-4, 1e-3, n), rng.normal(size=(n, 3)) * 0.2, rng.normal(size=(n, 3)) * 1e-4,
+                 rng.normal(size=(n, 3)) * 0.3, fluctuation, rng.uniform(0.36, 1.0, n) if law == "di_felice" else None,
+                 np.zeros(n), shelter, explicit)
+    return grains, drag
+
+
+def steps_5_6(coupler: BareCoupler, grains, drag, work_later: bool) -> dict:
+    """Every number steps 5-6 leave: the stencils, the weight, the sources, C, the averages
+    and (``work_later``) the turbulence source added after them."""
+    weights, drag_weights, a = coupler._project_sources(grains, drag, work_later=work_later)
+    out = {"a": a, "index": weights.index, "weight": weights.weight, "drag_index": drag_weights.index,
+           "drag_weight": drag_weights.weight, "same_stencil": drag_weights is weights,
+           "concentration": np.array(coupler.concentration)}
+    if work_later:
+        out["S_k_later"] = np.array(coupler._add_turbulence_source(grains, drag, weights, a))
+    out.update({f"sources_{name}": np.array(getattr(coupler.sources, name))
+                for name in ("F_x", "F_y", "S_k", "C", "K", "U_p", "V_p")})
+    average = coupler.source_average
+    out.update(avg_volume=average.volume.copy(), avg_work=average.work.copy(), started=average.started)
+    return out
+
+
+BRANCHES = {  # two_way, setup, work_later, sheltered, dispersion, law, drag_scale, started, grid, n
+    "two-way": (True, False, False, True, True, "standard", 1.0, True, "uniform", 150),
+    "two-way, after a setup": (True, True, False, True, True, "standard", 1.0, True, "uniform", 150),
+    "two-way, first interval": (True, True, False, False, True, "reference", 1.0, False, "stretched", 150),
+    "two-way, work later": (True, False, True, True, True, "standard", 1.0, True, "uniform", 150),
+    "two-way, work later, setup": (True, True, True, False, True, "di_felice", 1.7, True, "erodible", 150),
+    "two-way, not sheltered": (True, False, False, False, True, "reference", 1.0, True, "stretched", 150),
+    "two-way, no dispersion": (True, False, False, True, False, "standard", 1.0, True, "uniform", 150),
+    "two-way, no dispersion, work later": (True, False, True, True, False, "standard", 1.0, True, "uniform", 150),
+    "two-way, Di Felice, scaled drag, deposit": (True, False, False, False, True, "di_felice", 1.7, True,
+                                                 "erodible", 150),
+    "two-way, no grain": (True, False, False, False, True, "standard", 1.0, True, "uniform", 0),
+    "two-way, no grain, work later": (True, True, True, True, True, "standard", 1.0, True, "uniform", 0),
+    "two-way, one grain": (True, False, True, True, True, "di_felice", 1.0, True, "erodible", 1),
+    "one-way": (False, False, False, True, True, "standard", 1.0, True, "uniform", 150),
+    "one-way, deposit": (False, True, False, False, True, "di_felice", 1.7, False, "erodible", 150),
+    "one-way, no dispersion": (False, False, False, False, False, "reference", 1.0, True, "stretched", 150),
+    "one-way, no grain": (False, False, False, True, True, "standard", 1.0, True, "uniform", 0),
+}
+
+
+@pytest.mark.parametrize("ranks", [None, "two"], ids=["serial", "two ranks"])
+@pytest.mark.parametrize("branch", BRANCHES)
+def test_steps_5_6_of_one_column_equal_numpys(both, branch, ranks):
+    """``Coupler._project_sources`` (and ``_add_turbulence_source``) on a grid of one column in
+    its compiled loops (``native.source_cells``, ``source_block``, ``turbulence_source``) and
+    in numpy's: every stencil, source field, average and weight the same to the bit, in every
+    branch (two-way or one-way, after a setup or not, the work of the fluctuating drag now,
+    later or not fed back, sheltered grains with a stencil of their own, the three drag laws,
+    a scaled drag, a deposit, K = 0 cells, no grain), serial and with a sum over two ranks
+    between the loops."""
+    two_way, setup, work_later, sheltered, dispersion, law, drag_scale, started, grid_name, n = BRANCHES[branch]
+    grid = GRIDS[grid_name]
+    grains, drag = steps_5_6_inputs(grid, n, sheltered, law, dispersion)
+
+    def run():
+        coupler = bare_coupler(grid, two_way, setup, law, dispersion, drag_scale, started,
+                               TwoRanks() if ranks == "two" else None)
+        assert coupler._compiled_1dv == native.enabled
+        return steps_5_6(coupler, grains, drag, work_later)
+
+    compiled, reference = both(run)
+    assert_same_bits(compiled, reference)
+    if two_way and n > 1:  # the branch reached what it names
+        K = reference["sources_K"]
+        assert np.any(K > 0.0) and np.any(K == 0.0)
+        assert reference["same_stencil"] is not sheltered
+        assert np.any(reference["sources_S_k"] != 0.0) == (dispersion or started)
+
+
+@pytest.mark.parametrize("two_way", [True, False], ids=["two-way", "one-way"])
+def test_the_cell_tail_of_steps_5_6_is_numpys_for_any_totals(both, two_way):
+    """Cell totals that no projection gives, handed back by the reduction over the ranks: a
+    negative volume and one above random close packing (C clipped to [0, 0.64] as numpy's clip
+    does), a K of -0.0 (no U_p: K is not > 0) and, one-way, a NaN volume (C NaN, as numpy's
+    clip leaves it); two-way, a NaN or negative K is refused by the sources as numpy's are."""
+    grid = GRIDS["uniform"]
+    grains, drag = steps_5_6_inputs(grid, 60, True, "standard", True)
+    changes = {(0, 3): -1e-7, (1, 3): 1.0, (2, 0): -0.0}
+    if not two_way:
+        changes[(3, 3)] = np.nan
+
+    def run(tampering):
+        coupler = bare_coupler(grid, two_way, False, "standard", True, 1.0, False, TamperingRanks(tampering))
+        return steps_5_6(coupler, grains, drag, False)
+
+    compiled, reference = both(lambda: run(changes))
+    assert_same_bits(compiled, reference)
+    C = reference["concentration"][:4, 0]
+    assert C[0] == 0.0 and C[1] == 0.64 and (two_way or np.isnan(C[3]))
+    if two_way:
+        assert reference["sources_U_p"][2, 0] == 0.0
+        for value, message in ((np.nan, "Sources.K holds non-finite"), (-1.0, "Sources.K has a minimum")):
+            for enabled in (True, False):
+                native.enabled = enabled  # both's monkeypatch restores it
+                with pytest.raises(ValueError, match=message):
+                    run({(2, 0): value})
+
+
+def test_the_compiled_sources_loop_grows_its_stencil_arrays():
+    """``native.source_cells`` given too small a span for the stencils (of the grains, then of
+    their drag) grows them and gives what the right span gives."""
+    compiled_module()
+    grid = GRIDS["stretched"]
+    grains, drag = steps_5_6_inputs(grid, 80, True, "di_felice", True)
+    faces, folded, capacity = exchange.column_stencil_geometry(grid, 0.02)
+    results = []
+    for span in (capacity, 1):
+        results.append(native.source_cells(
+            faces, folded, grains.y, grains.y_drag, 0.02, grid.y_bottom, grid.depth, span, drag.coefficient,
+            drag.target, drag.previous, drag.explicit, drag.u_mean_rel, drag.fluctuation, drag.voidage, True, False,
+            native.WORK_COMPUTED, 0.99, 0.0125, 1e-7, "di_felice", 0.3, 0.4, 1e-6, 1.0))
+    assert results[0][0].shape[0] > 1
+    for a, b in zip(*results):
+        assert_same_bits(a, b)
+    with pytest.raises(ValueError, match="needs the voidage"):
+        native.source_cells(faces, folded, grains.y, None, 0.02, grid.y_bottom, grid.depth, capacity,
+                            drag.coefficient, drag.target, drag.previous, drag.explicit, drag.u_mean_rel,
+                            drag.fluctuation, None, True, False, native.WORK_COMPUTED, 0.99, 0.0125, 1e-7,
+                            "di_felice", 0.3, 0.4, 1e-6, 1.0)
+    bad = drag.voidage.copy()
+    bad[7] = 0.0
+    with pytest.raises(ValueError, match="voidage must lie in"):
+        native.source_cells(faces, folded, grains.y, None, 0.02, grid.y_bottom, grid.depth, capacity,
+                            drag.coefficient, drag.target, drag.previous, drag.explicit, drag.u_mean_rel,
+                            drag.fluctuation, bad, True, False, native.WORK_COMPUTED, 0.99, 0.0125, 1e-7,
+                            "di_felice", 0.3, 0.4, 1e-6, 1.0)

@@ -65,7 +65,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, replace
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -593,13 +593,13 @@ class Coupler:
         two_way = self.fluid_first
         setup = self.needs_setup
         share = 1.0 if setup else (self.n_steps - 0.5) / self.n_steps
-        faces, folded, capacity = column_stencil_geometry(self.grid, d)
+        faces, folded, capacity = self._column_geometry
         y_drag = None if grains.y_drag is grains.y else grains.y_drag
         index, weight, drag_index, drag_weight, cells = native.source_cells(
             faces, folded, grains.y, y_drag, d, self.grid.y_bottom, self.grid.depth, capacity, drag.coefficient,
             drag.target, drag.previous, drag.explicit, drag.u_mean_rel, drag.fluctuation, drag.voidage, two_way,
             setup, self._work_kind(len(grains.ids), work_later), share, 0.5 / self.n_steps, self.grain_volume,
-            *self._compiled_drag_law(), self.drag_scale)
+            *self._compiled_drag_law, self.drag_scale)
         cells = self.ranks.sum(cells)
         weights = ProjectionStencil(index, weight, self.grid.ny)
         drag_weights = weights if y_drag is None else ProjectionStencil(drag_index, drag_weight, self.grid.ny)
@@ -617,11 +617,19 @@ class Coupler:
             self.sources = self._clear_water
         return weights, drag_weights, a
 
+    @cached_property
     def _compiled_drag_law(self) -> tuple[str, float, float, float]:
         """The drag law as the compiled loops take it (``native.drag_coefficient``): its name,
-        constant factor (``drag.law_scale``), C_Dinf and the viscosity nu [m2/s]."""
+        constant factor (``drag.law_scale``), C_Dinf and the viscosity nu [m2/s] (once: the
+        case does not change)."""
         law, flow = DragLaw.coerce(self.case.particles.drag_law), self.case.flow
         return law.name, law_scale(law, flow.density, flow.viscosity), law.c_d_infinity, flow.viscosity
+
+    @cached_property
+    def _column_geometry(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """What the compiled stencil loop reads of the grid (``exchange.column_stencil_geometry``;
+        once: the grid and the grains' diameter do not change)."""
+        return column_stencil_geometry(self.grid, self.case.particles.diameter)
 
     def _work_fed_back(self, n: int) -> bool:
         """Whether the rate of work of the fluctuating drag of ``n`` grains goes to the fluid
@@ -749,7 +757,7 @@ class Coupler:
         n = len(grains.ids)
         if self._compiled_1dv:  # the same numbers to the bit in one compiled loop
             work = native.WORK_COMPUTED if self._work_fed_back(n) else native.WORK_ZERO
-            law, scale, c_d_infinity, viscosity = self._compiled_drag_law()
+            law, scale, c_d_infinity, viscosity = self._compiled_drag_law
             S_k = native.turbulence_source(weights.index, weights.weight, drag.u_mean_rel, drag.fluctuation,
                                            drag.voidage, work, law, scale, self.case.particles.diameter, c_d_infinity,
                                            viscosity, self.drag_scale, a, self.source_average.work, self._rho_volumes)
