@@ -18,6 +18,13 @@
  *                      moving grains' u)
  *   collisions         driver.statistics.ParticleStatistics._collisions (the hop tracker, the
  *                      bed collisions, their histograms and the hop sums)
+ *   source_cells       coupler.Coupler._stencils and _set_fluid_sources up to the sum over the
+ *                      ranks, on a grid of one column (the stencils of the grains and of their
+ *                      drag, the per-grain columns K, pull_x, kick_x, volume, work and their
+ *                      projection)
+ *   source_block       coupler.Coupler._set_fluid_sources after the sum over the ranks (the
+ *                      source averages, C and the block of the fluid's sources)
+ *   turbulence_source  coupler.Coupler._add_turbulence_source on a grid of one column
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
@@ -1153,9 +1160,9 @@ static PyMethodDef methods[] = {
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
     {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
-    {"source_cells", source_cells, METH_VARARGS, "coupler.Coupler._stencils and _set_fluid_sources before the sum over the ranks (nx = 1)"},
-    {"source_block", source_block, METH_VARARGS, "coupler.Coupler._set_fluid_sources after the sum over the ranks (nx = 1)"},
-    {"turbulence_source", turbulence_source, METH_VARARGS, "coupler.Coupler._add_turbulence_source (nx = 1)"},
+    {"source_cells", source_cells, METH_VARARGS, "Coupler._stencils, _set_fluid_sources before the rank sum"},
+    {"source_block", source_block, METH_VARARGS, "Coupler._set_fluid_sources after the rank sum"},
+    {"turbulence_source", turbulence_source, METH_VARARGS, "Coupler._add_turbulence_source"},
     {NULL, NULL, 0, NULL},
 };
 

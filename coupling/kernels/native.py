@@ -9,9 +9,14 @@ differ from numpy's in the last bit). The kernels call them where they apply: th
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
 stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
 fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
-estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
+estimate (``coupling.coupler.grains.NonDragForces.estimate``), the per-grain loops of the
 particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
-bins, the hop tracker and the bed collisions; numpy's results to the bit).
+bins, the hop tracker and the bed collisions; numpy's results to the bit) and, on a grid of
+one column, the fluid's sources of a coupling interval (``coupling.coupler.coupler.Coupler.
+_project_sources``: the stencils, the per-grain columns and their projection in one call
+before the sum over the ranks, the source averages and the block of sources in one after it,
+``source_cells`` and ``source_block``; ``_add_turbulence_source`` in one, ``turbulence_source``;
+numpy's results to the bit, and the drag law's where the coupler's compiled drag takes it).
 
 The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
