@@ -717,3 +717,27 @@ def test_the_compiled_sources_loop_grows_its_stencil_arrays():
                             drag.coefficient, drag.target, drag.previous, drag.explicit, drag.u_mean_rel,
                             drag.fluctuation, bad, True, False, native.WORK_COMPUTED, 0.99, 0.0125, 1e-7,
                             "di_felice", 0.3, 0.4, 1e-6, 1.0)
+
+
+def test_steps_5_6_take_the_drag_fields_as_they_come(both):
+    """The compiled steps 5-6 read ``_Drag``'s arrays whatever their layout (here strided
+    views, of Fortran-ordered arrays for the columns, as a drag step that fills one block could
+    leave them):
+    numpy's numbers to the bit."""
+    from dataclasses import replace
+
+    grid = GRIDS["uniform"]
+    grains, drag = steps_5_6_inputs(grid, 90, True, "di_felice", True)
+
+    def strided(a: np.ndarray) -> np.ndarray:
+        view = np.zeros((a.shape[0], 2 * a.shape[1]), order="F")[:, ::2] if a.ndim > 1 else np.zeros(2 * a.size)[::2]
+        view[...] = a
+        assert not view.flags.c_contiguous
+        return view
+
+    drag = replace(drag, **{name: strided(getattr(drag, name)) for name in
+                            ("coefficient", "target", "previous", "explicit", "u_mean_rel", "fluctuation", "voidage")})
+    for work_later in (False, True):
+        compiled, reference = both(lambda: steps_5_6(bare_coupler(grid, True, False, "di_felice", True, 1.0, True),
+                                                     grains, drag, work_later))
+        assert_same_bits(compiled, reference)
