@@ -12,7 +12,9 @@
  *                  implicit steps (FlowModel._scalar_step, the eps one with
  *                  operators.power_law_gradient_weight) and the floors;
  *   sources_pass   the checks of state.Sources._install on its block (finite, C in range,
- *                  K >= 0), in one loop.
+ *                  K >= 0), in one loop;
+ *   state_pass     the checks of state.FlowState on its fields (finite, k and eps > 0), in
+ *                  one loop.
  *
  * The same floating-point operations in the same order as the numpy code. With nx = 1
  * every x-difference of that code is 0.0 exactly and V is 0.0 (the 1DV model keeps it so):
@@ -455,11 +457,41 @@ done:
     return result;
 }
 
+/* state_pass(U, V, k, eps, P) -> bool
+ *
+ * Whether the fields of a state.FlowState (float64 buffers) pass the checks of
+ * FlowState.__post_init__ on their values, in one loop: every value finite, every k and eps
+ * > 0 (False for a k or eps of no cell, whose minimum numpy refuses). */
+static PyObject *state_pass(PyObject *self, PyObject *args)
+{
+    Py_buffer b[5];
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*", &b[0], &b[1], &b[2], &b[3], &b[4]))
+        return NULL;
+    int pass = b[2].len > 0 && b[3].len > 0;
+    for (int f = 0; pass && f < 5; f++) {
+        const double *a = b[f].buf;
+        Py_ssize_t n = b[f].len / 8;
+        if (n * 8 != b[f].len) {
+            PyErr_SetString(PyExc_ValueError, "state_pass: a field is not a float64 buffer");
+            goto done;
+        }
+        for (Py_ssize_t q = 0; pass && q < n; q++)
+            pass = (f == 2 || f == 3) ? (isfinite(a[q]) && a[q] > 0.0) : isfinite(a[q]);
+    }
+    result = PyBool_FromLong(pass);
+done:
+    for (int f = 0; f < 5; f++)
+        PyBuffer_Release(&b[f]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"complete_1dv", complete_1dv, METH_VARARGS, "solver.FlowModel._complete_step on one column (nx = 1)"},
     {"momentum_1dv", momentum_1dv, METH_VARARGS, "step 1 of solver.FlowModel.begin_step on one column (nx = 1)"},
     {"momentum_terms_1dv", momentum_terms_1dv, METH_VARARGS, "solver.FlowModel.momentum_terms on one column"},
     {"sources_pass", sources_pass, METH_VARARGS, "the checks of state.Sources._install"},
+    {"state_pass", state_pass, METH_VARARGS, "the checks of state.FlowState on its values"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -87,7 +87,7 @@ class LogLawFlow:
     def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
         """Move the clock by ``dt``; the imposed flow does not feel the sources."""
         s = self._state
-        self._state = FlowState(U=s.U, V=s.V, k=s.k, eps=s.eps, P=s.P, time=s.time + dt)
+        self._state = FlowState(U=s.U, V=s.V, k=s.k, eps=s.eps, P=s.P, time=s.time + dt, adopt=True)
         return self._state
 
     def state_dict(self) -> dict:

@@ -10,7 +10,7 @@ the C library's log and pow may differ from numpy's in the last bit): the moment
 (``momentum_1dv``), the momentum terms of a state (``momentum_terms_1dv``) and k and eps
 (``complete_1dv``). The step calls them when ``enabled`` and nx = 1. ``state.Sources`` checks
 its fields in one compiled loop when ``enabled`` (``sources_pass``; 18 us in numpy's four
-reductions for a column of 32 cells, warm).
+reductions for a column of 32 cells, warm), and ``state.FlowState`` its own (``state_pass``).
 
 The extension is built by ``pip install`` with bedload's other compiled loops (``setup.py``,
 optional). ``enabled`` is True when it is built; ``coupling.kernels.native`` sets it with its
@@ -94,6 +94,13 @@ def momentum_terms_1dv(viscosity: float, nu_t, U1, u_star) -> tuple[np.ndarray, 
     c_wall = _native.momentum_terms_1dv(viscosity, np.ascontiguousarray(nu_t, dtype=float), float(U1[0]),
                                         float(u_star[0]), gamma, corner)
     return gamma, corner, np.array([c_wall])
+
+
+def state_pass(U: np.ndarray, V: np.ndarray, k: np.ndarray, eps: np.ndarray, P: np.ndarray) -> bool:
+    """Whether the C-contiguous float64 fields of a ``state.FlowState`` pass its checks of their
+    values: every value finite, every k and eps > 0 (``FlowState.__post_init__``, which says
+    what fails when one does not)."""
+    return _native.state_pass(U, V, k, eps, P)
 
 
 def sources_pass(block: np.ndarray, c_row: int, k_row: int, max_solid_fraction: float) -> bool:

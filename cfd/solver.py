@@ -602,7 +602,7 @@ class FlowModel:
             ) * T / step_dt
             if residual < tol:
                 logger.info("steady state after %d steps, residual %.3g", n, residual)
-                self._state = FlowState(U=new.U, V=new.V, k=new.k, eps=new.eps, P=new.P, time=t0)
+                self._state = FlowState(U=new.U, V=new.V, k=new.k, eps=new.eps, P=new.P, time=t0, adopt=True)
                 return self._state
             if dt is None and not self._two_d:
                 step_dt = min(step_dt * 1.05, 0.2 * T)

@@ -34,7 +34,6 @@ Sources are cell fields, shape (ny, nx), all per unit *mixture* volume
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import InitVar, dataclass
 
 import numpy as np
@@ -52,32 +51,14 @@ _C_ROW, _K_ROW = SOURCE_FIELDS.index("C"), SOURCE_FIELDS.index("K")
 
 
 def _frozen_array(a, adopt: bool = False) -> np.ndarray:
-    """A read-only float array of the values of ``a``: a copy, or with ``adopt`` ``a`` itself
-    when it is a float array that owns its data."""
-    if adopt and type(a) is np.ndarray and a.dtype == np.float64 and a.flags.owndata:
+    """A read-only, C-contiguous float array of the values of ``a``: a copy, or with ``adopt``
+    ``a`` itself when it is such an array and owns its data."""
+    if adopt and type(a) is np.ndarray and a.dtype == np.float64 and a.flags.owndata and a.flags.c_contiguous:
         a.setflags(write=False)
         return a
     a = np.array(a, dtype=float, copy=True)
     a.setflags(write=False)
     return a
-
-
-# The arrays of the states made so far (id -> weak reference), checked when they were made:
-# a new state that takes one on (the 1DV step passes V and P on unchanged) neither copies it
-# nor checks it again. A state's arrays are read-only and own their data, so they cannot
-# change (short of turning the flag back on: ndarray.setflags(write=True) by their owner).
-_STATE_ARRAYS: dict[int, "weakref.ref"] = {}
-
-
-def _of_a_state(a) -> bool:
-    """Whether ``a`` is an array of a state made before (and so checked and read-only)."""
-    ref = _STATE_ARRAYS.get(id(a))
-    return ref is not None and ref() is a and not a.flags.writeable
-
-
-def _remember(a: np.ndarray) -> None:
-    key = id(a)
-    _STATE_ARRAYS[key] = weakref.ref(a, lambda _, key=key: _STATE_ARRAYS.pop(key, None))
 
 
 def _finite(a: np.ndarray) -> bool:
@@ -92,10 +73,9 @@ class FlowState:
 
     The arrays are read-only copies owned by the state; a solver step makes
     a new state, so a state held by the caller never goes stale or changes.
-    An array of an earlier state is taken on as it is (it cannot change), and
-    with ``adopt`` the float arrays that own their data are taken without a
+    With ``adopt`` the C-contiguous float arrays that own their data are taken without a
     copy (made read-only: for arrays made for the state, which the caller
-    writes no more).
+    writes no more, and for those of an earlier state, which cannot change).
 
     Parameters
     ----------
@@ -113,7 +93,8 @@ class FlowState:
     time : float
         Simulated time [s].
     adopt : bool
-        Take the arrays that own their data without copying them (default False).
+        Take the C-contiguous float arrays that own their data without copying them
+        (default False).
     """
 
     U: np.ndarray
@@ -125,26 +106,22 @@ class FlowState:
     adopt: InitVar[bool] = False
 
     def __post_init__(self, adopt: bool) -> None:
-        checked = set()  # the fields taken on from an earlier state: checked when it was made
-        for name in ("U", "V", "k", "eps", "P"):
-            a = getattr(self, name)
-            if _of_a_state(a):
-                checked.add(name)
-            else:
-                object.__setattr__(self, name, _frozen_array(a, adopt))
+        names = ("U", "V", "k", "eps", "P")
+        for name in names:
+            object.__setattr__(self, name, _frozen_array(getattr(self, name), adopt))
         ny, nx = self.U.shape if self.U.ndim == 2 else (0, 0)
         expected = {"U": (ny, nx), "V": (ny + 1, nx), "k": (ny, nx), "eps": (ny, nx), "P": (ny, nx)}
         for name, shape in expected.items():
             a = getattr(self, name)
             if a.shape != shape or a.ndim != 2:
                 raise ValueError(f"FlowState.{name} has shape {a.shape}: must be {shape}")
-            if name not in checked and not _finite(a):
+        if native.enabled and native.state_pass(self.U, self.V, self.k, self.eps, self.P):
+            return  # the same checks in one compiled loop (`cfd.native`); numpy's say what fails
+        for name in names:
+            if not _finite(getattr(self, name)):
                 raise ValueError(f"FlowState.{name} holds non-finite values: must be finite")
-        if not {"k", "eps"} <= checked and not (self.k.min() > 0.0 and self.eps.min() > 0.0):
+        if not (self.k.min() > 0.0 and self.eps.min() > 0.0):
             raise ValueError("FlowState.k and FlowState.eps must be > 0 everywhere")
-        for name in ("U", "V", "k", "eps", "P"):
-            if name not in checked:
-                _remember(getattr(self, name))
 
     @property
     def shape(self) -> tuple[int, int]:

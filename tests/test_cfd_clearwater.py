@@ -309,10 +309,17 @@ def test_centre_shear_rate_is_exact_for_a_linear_stress():
     np.testing.assert_allclose(s2[:, 0], exact, rtol=1e-12)
 
 
-def test_a_flow_state_owns_read_only_arrays_and_refuses_bad_fields_whatever_it_takes_on():
+@pytest.mark.parametrize("loops", ["compiled", "numpy"])
+def test_a_flow_state_owns_read_only_arrays_and_refuses_bad_fields(loops, monkeypatch):
     """A state's arrays are read-only and its own: a copy of what it was given, or (``adopt``)
-    the float arrays that own their data; an array of an earlier state is taken on as it is.
-    The checks of the fields (finite, k and eps > 0) apply to every field that is new."""
+    the C-contiguous float arrays that own their data, such as an earlier state's. The checks
+    of the fields (finite, k and eps > 0) refuse a bad field, adopted or not, with either set
+    of loops (the compiled check, ``cfd.native.state_pass``, and numpy's)."""
+    from cfd import native
+
+    if loops == "compiled" and not native.available:
+        pytest.skip("the compiled loops are not built")
+    monkeypatch.setattr(native, "enabled", loops == "compiled")
     ny = 4
     U, k, eps = np.full((ny, 1), 0.3), np.full((ny, 1), 1e-4), np.full((ny, 1), 1e-3)
     V, P = np.zeros((ny + 1, 1)), np.zeros((ny, 1))
@@ -321,15 +328,20 @@ def test_a_flow_state_owns_read_only_arrays_and_refuses_bad_fields_whatever_it_t
     U[0, 0] = 9.0  # the caller's array changes, the state does not
     assert copied.U[0, 0] == 0.3
     view = np.full((ny, 2), 1e-4)[:, :1]  # does not own its data: copied even when adopting
+    fortran = np.asfortranarray(np.full((ny, 2), 0.3))[:, :1].copy(order="F")  # owns, not C-contiguous
     adopted = FlowState(U=U, V=V, k=view, eps=eps, P=P, adopt=True)
     assert adopted.U is U and not U.flags.writeable and adopted.k is not view
+    assert FlowState(U=fortran, V=V, k=k, eps=eps, P=P, adopt=True).U.flags.c_contiguous
     with pytest.raises(ValueError, match="read-only"):
         U[0, 0] = 1.0
-    later = FlowState(U=copied.U, V=copied.V, k=copied.k, eps=copied.eps, P=copied.P, time=1.0)
+    later = FlowState(U=copied.U, V=copied.V, k=copied.k, eps=copied.eps, P=copied.P, time=1.0, adopt=True)
     assert all(getattr(later, f) is getattr(copied, f) for f in ("U", "V", "k", "eps", "P"))
-    with pytest.raises(ValueError, match="non-finite"):
-        FlowState(U=np.full((ny, 1), np.nan), V=copied.V, k=copied.k, eps=copied.eps, P=copied.P, adopt=True)
-    with pytest.raises(ValueError, match="> 0"):
-        FlowState(U=copied.U, V=copied.V, k=copied.k, eps=np.zeros((ny, 1)), P=copied.P)
-    writable = copied.k.copy()  # the same values, not a state's array: copied and checked
-    assert FlowState(U=copied.U, V=copied.V, k=writable, eps=copied.eps, P=copied.P).k is not writable
+    for name, bad, message in [("U", np.nan, "FlowState.U holds non-finite"), ("V", np.inf, "FlowState.V holds"),
+                               ("P", -np.inf, "FlowState.P holds"), ("k", np.nan, "FlowState.k holds"),
+                               ("eps", 0.0, "> 0"), ("k", -1e-9, "> 0")]:
+        fields = {"U": np.full((ny, 1), 0.3), "V": np.zeros((ny + 1, 1)), "k": np.full((ny, 1), 1e-4),
+                  "eps": np.full((ny, 1), 1e-3), "P": np.zeros((ny, 1))}
+        fields[name][-1, 0] = bad
+        for adopt in (False, True):
+            with pytest.raises(ValueError, match=message):
+                FlowState(**fields, adopt=adopt)
