@@ -346,6 +346,13 @@ class Coupler:
     def _read_grains(self) -> _Grains:
         """Step 1: the mobile grains of this rank, in engine and fluid coordinates."""
         lmp = self.lmp
+        if native.enabled:  # the loop below and _drag_height's, compiled (``native.read_grains``)
+            crest = self.roughness_layer[0] if self._sheltered else None
+            rows, ids, x, y, position, velocity, y_drag = native.read_grains(
+                lmp.atom_array("type"), lmp.atom_array("x"), lmp.atom_array("v"), lmp.atom_array("id"), MOBILE_TYPE,
+                self.case.domain.length_x, self.dem.y_origin, crest)
+            self.grain_count.observe(self.ranks.total(len(rows)), self.time)
+            return _Grains(rows, ids, x, y, position, velocity, y_drag, lmp.fix_array("drag"))
         rows = (lmp.atom_array("type") == MOBILE_TYPE).nonzero()[0]
         self.grain_count.observe(self.ranks.total(len(rows)), self.time)
         position = lmp.atom_array("x")[rows]
@@ -359,10 +366,15 @@ class Coupler:
         """Where the drag of grains at heights ``y`` samples the fluid [m]: at the crest for
         grains below it when they are sheltered (their velocity is the crest's times the
         roughness-layer profile, ``_shelter``), else at the grain (``y`` itself)."""
-        if not (self.case.bed.sheltering and self.rough_wall):
+        if not self._sheltered:
             return y
         crest = self.roughness_layer[0]
         return np.maximum(y, crest) if (y < crest).any() else y
+
+    @property
+    def _sheltered(self) -> bool:
+        """Whether grains below the crest are sheltered (``bed.sheltering`` over a fixed bed)."""
+        return self.case.bed.sheltering and self.rough_wall
 
     def _stencils(self, grains: _Grains):
         """Projection stencils of the grain volume and work (at the grains) and of the drag
@@ -508,6 +520,11 @@ class Coupler:
         """Step 3: the drag F_i = beta_i (U_i - target_i) of the mean fluid velocity ``seen``
         (n, 2), plus the shear lift along y, into the engine's drag hook, and the impulse they
         give over the interval."""
+        if native.enabled:  # the lines below and interval_impulse's, compiled (``native.write_drag``)
+            drag.force, drag.impulse = native.write_drag(seen, drag.target, drag.coefficient, drag.explicit, drag.lift,
+                                                         drag.previous, self.n_steps, self.case.dem.timestep,
+                                                         self.needs_setup, grains.rows, grains.hook)
+            return
         force = np.empty((len(grains.ids), 3))
         # the fluid velocity (seen, 0) less the target (0 - t_z, which is not -t_z for t_z = 0)
         np.subtract(seen, drag.target[:, :2], out=force[:, :2])
@@ -525,14 +542,20 @@ class Coupler:
         """The momentum exchanged over the interval (the impulse of the drag written for it
         against what the fluid equation applied) and the sample of the interval
         (``Coupler.sample``)."""
-        u, v, w = grains.velocity.T.copy()  # each component contiguous, in one copy
-        fluid = seen * drag.shelter[:, None]
-        fluid += drag.fluctuation
-        fluid_u, fluid_v = fluid.T.copy()
+        if native.enabled:  # the per-grain lines below, compiled (``native.record_exchange``)
+            block, impulse = native.record_exchange(grains.velocity, grains.position, seen, drag.shelter,
+                                                    drag.fluctuation, drag.impulse)
+            u, v, w, z, fluid_u, fluid_v = block
+        else:
+            u, v, w = grains.velocity.T.copy()  # each component contiguous, in one copy
+            z = grains.position[:, 2].copy()
+            fluid = seen * drag.shelter[:, None]
+            fluid += drag.fluctuation
+            fluid_u, fluid_v = fluid.T.copy()
+            impulse = drag.impulse[:, :2].sum(axis=0)
         # the grains' arrays are copies of the engine's, and no longer used: the sample takes them
-        self.sample = GrainSample(grains.ids, grains.x, grains.y, grains.position[:, 2].copy(), u, v, w,
-                                  fluid_u, fluid_v, drag.force)
-        particle_impulse = self.ranks.sum(drag.impulse[:, :2].sum(axis=0))
+        self.sample = GrainSample(grains.ids, grains.x, grains.y, z, u, v, w, fluid_u, fluid_v, drag.force)
+        particle_impulse = self.ranks.sum(impulse)
         if self.fluid_first:
             components = 2 if self.grid.nx > 1 else 1  # the 1DV fluid has no V equation
             self.exchange = Exchange(particle_impulse, self.applied.impulse(self.volumes), components)

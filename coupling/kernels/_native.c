@@ -786,6 +786,298 @@ done:
     return result;
 }
 
+/* A float64 argument (format "d") of shape (rows,) (cols = 0) or (rows, cols) (rows < 0: any
+ * number of rows, view->shape[0]), of any strides: the coupler's per-grain arrays are often
+ * columns or transposes of others. Its strides in doubles go to s0 (along the rows) and s1
+ * (along the columns; 0 for a vector). */
+/* Whether a buffer format is float64 in the machine's byte order ("d", as numpy gives it, or
+ * "<d" on a little-endian machine, as ctypes' arrays, the engine's views, give it) */
+static int native_float64(const char *format)
+{
+    const union { unsigned short word; unsigned char first; } probe = {1};
+    if (format == NULL)
+        return 0;
+    if (*format == '@' || *format == '=' || (*format == '<' && probe.first == 1) || (*format == '>' && probe.first == 0))
+        format++;
+    return strcmp(format, "d") == 0;
+}
+
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize_t cols, int writable,
+                       Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
+{
+    int ndim = cols ? 2 : 1;
+    if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (!native_float64(view->format) || view->itemsize != 8) {
+        PyErr_Format(PyExc_TypeError, "%s: float64 expected, not the buffer format %s", name,
+                     view->format ? view->format : "B");
+        goto fail;
+    }
+    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows) || (ndim == 2 && view->shape[1] != cols)) {
+        if (ndim == 2)
+            PyErr_Format(PyExc_ValueError, "%s: shape (%zd, %zd) expected", name, rows, cols);
+        else
+            PyErr_Format(PyExc_ValueError, "%s: shape (%zd,) expected", name, rows);
+        goto fail;
+    }
+    for (int k = 0; k < ndim; k++) {
+        if (view->strides[k] % 8 != 0) {
+            PyErr_Format(PyExc_ValueError, "%s: strides not a multiple of 8 bytes", name);
+            goto fail;
+        }
+    }
+    *s0 = view->strides[0] / 8;
+    *s1 = ndim == 2 ? view->strides[1] / 8 : 0;
+    return 0;
+fail:
+    PyBuffer_Release(view);
+    return -1;
+}
+
+static void release_all(Py_buffer **views, int count)
+{
+    for (int k = 0; k < count; k++)
+        if (views[k]->obj != NULL)
+            PyBuffer_Release(views[k]);
+}
+
+/* numpy's remainder a % b of float64 (npy_remainder, npy_divmod: fmod, then the sign of the
+ * divisor; a zero remainder is +0.0 or -0.0 as b) */
+static double np_remainder(double a, double b)
+{
+    double mod = fmod(a, b);
+    if (!b)
+        return mod;
+    if (mod) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+/* count_type(types, wanted) -> n: how many of the atom types (int32) are ``wanted`` */
+static PyObject *count_type(PyObject *self, PyObject *args)
+{
+    Py_buffer types;
+    int wanted;
+    if (!PyArg_ParseTuple(args, "y*i", &types, &wanted))
+        return NULL;
+    if (types.len % 4 != 0) {
+        PyErr_SetString(PyExc_ValueError, "count_type: types must be int32");
+        PyBuffer_Release(&types);
+        return NULL;
+    }
+    const int *t = types.buf;
+    Py_ssize_t n = 0, nlocal = types.len / 4;
+    for (Py_ssize_t r = 0; r < nlocal; r++)
+        n += t[r] == wanted;
+    PyBuffer_Release(&types);
+    return PyLong_FromSsize_t(n);
+}
+
+/* read_grains(types, wanted, x, v, id, length_x, y_origin, crest, rows, ids, position, velocity,
+ *             heights) -> below
+ *
+ * Coupler._read_grains and _drag_height over the engine's per-atom arrays types, id (int32,
+ * nlocal) and x, v (nlocal, 3), into the n = count_type(types, wanted) outputs:
+ *     rows = (types == wanted).nonzero()[0]          (intp)
+ *     position, velocity, ids = x[rows], v[rows], id[rows]
+ *     heights[0] = position[:, 0] % length_x         (numpy's remainder: np_remainder)
+ *     heights[1] = position[:, 1] - y_origin
+ * and, when crest is a number (not None: sheltered grains) and some y < crest,
+ *     heights[2] = np.maximum(y, crest)              (below = 1; else heights[2] is untouched) */
+static PyObject *read_grains(PyObject *self, PyObject *args)
+{
+    Py_buffer types, x, v, id, rows, ids, position, velocity, heights;
+    int wanted;
+    double length_x, y_origin;
+    PyObject *crest_object, *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*iy*y*y*ddOw*w*w*w*w*", &types, &wanted, &x, &v, &id, &length_x, &y_origin,
+                          &crest_object, &rows, &ids, &position, &velocity, &heights))
+        return NULL;
+    Py_ssize_t nlocal = types.len / 4, n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    int sheltered = crest_object != Py_None;
+    double crest = sheltered ? PyFloat_AsDouble(crest_object) : 0.0;
+    if (sheltered && crest == -1.0 && PyErr_Occurred())
+        goto done;
+    if (check_size(&types, nlocal, 4, "types") || check_size(&x, 3 * nlocal, 8, "x")
+            || check_size(&v, 3 * nlocal, 8, "v") || check_size(&id, nlocal, 4, "id")
+            || check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&ids, n, 4, "ids")
+            || check_size(&position, 3 * n, 8, "position") || check_size(&velocity, 3 * n, 8, "velocity")
+            || check_size(&heights, 3 * n, 8, "heights"))
+        goto done;
+    const int *t = types.buf, *atom_id = id.buf;
+    const double *xa = x.buf, *va = v.buf;
+    Py_ssize_t *row = rows.buf;
+    int *grain_id = ids.buf;
+    double *pos = position.buf, *vel = velocity.buf, *gx = heights.buf, *gy = gx + n, *y_drag = gy + n;
+    Py_ssize_t p = 0;
+    int below = 0;
+    for (Py_ssize_t r = 0; r < nlocal; r++) {
+        if (t[r] != wanted)
+            continue;
+        if (p == n) {
+            PyErr_SetString(PyExc_ValueError, "read_grains: more grains of the type than rows");
+            goto done;
+        }
+        row[p] = r;
+        grain_id[p] = atom_id[r];
+        for (int c = 0; c < 3; c++) {
+            pos[3 * p + c] = xa[3 * r + c];
+            vel[3 * p + c] = va[3 * r + c];
+        }
+        gx[p] = np_remainder(pos[3 * p], length_x);
+        gy[p] = pos[3 * p + 1] - y_origin;
+        below |= sheltered && gy[p] < crest;
+        p++;
+    }
+    if (p != n) {
+        PyErr_SetString(PyExc_ValueError, "read_grains: fewer grains of the type than rows");
+        goto done;
+    }
+    if (below)
+        for (p = 0; p < n; p++)
+            y_drag[p] = np_max(gy[p], crest);
+    result = PyBool_FromLong(below);
+done:
+    PyBuffer_Release(&types);
+    PyBuffer_Release(&x);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&id);
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&ids);
+    PyBuffer_Release(&position);
+    PyBuffer_Release(&velocity);
+    PyBuffer_Release(&heights);
+    return result;
+}
+
+/* write_drag(seen, target, coefficient, explicit, lift, previous, steps, timestep, setup, rows,
+ *            hook, force, impulse)
+ *
+ * Coupler._write_drag and grains.interval_impulse for n grains: seen (n, 2), target, explicit,
+ * previous (n, 3), coefficient, lift (n,), any strides; rows (intp, n) of the engine's drag
+ * hook (nlocal, 3), written; force, impulse (n, 3) contiguous outputs:
+ *     force[:, :2] = seen - target[:, :2];  force[:, 2] = 0.0 - target[:, 2]
+ *     force *= coefficient[:, None];  force += explicit
+ *     written = force.copy();  written[:, 1] += lift
+ *     impulse = steps * timestep * written                              (setup)
+ *             = timestep * ((steps - 0.5) * written + 0.5 * previous)  (else)
+ *     hook[rows] = written */
+static PyObject *write_drag(PyObject *self, PyObject *args)
+{
+    PyObject *seen_o, *target_o, *coefficient_o, *explicit_o, *lift_o, *previous_o, *hook_o, *result = NULL;
+    Py_buffer seen = {0}, target = {0}, coefficient = {0}, explicit = {0}, lift = {0}, previous = {0}, hook = {0},
+        rows = {0}, force = {0}, impulse = {0};
+    Py_buffer *views[] = {&seen, &target, &coefficient, &explicit, &lift, &previous, &hook, &rows, &force, &impulse};
+    double steps, timestep;
+    int setup;
+    Py_ssize_t ss0, ss1, ts0, ts1, cs0, cs1, es0, es1, ls0, ls1, ps0, ps1, hs0, hs1;
+    if (!PyArg_ParseTuple(args, "OOOOOOddpy*Ow*w*", &seen_o, &target_o, &coefficient_o, &explicit_o, &lift_o,
+                          &previous_o, &steps, &timestep, &setup, &rows, &hook_o, &force, &impulse))
+        return NULL;
+    Py_ssize_t n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    if (check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&force, 3 * n, 8, "force")
+            || check_size(&impulse, 3 * n, 8, "impulse")
+            || get_doubles(seen_o, &seen, n, 2, 0, &ss0, &ss1, "seen")
+            || get_doubles(target_o, &target, n, 3, 0, &ts0, &ts1, "target")
+            || get_doubles(coefficient_o, &coefficient, n, 0, 0, &cs0, &cs1, "coefficient")
+            || get_doubles(explicit_o, &explicit, n, 3, 0, &es0, &es1, "explicit")
+            || get_doubles(lift_o, &lift, n, 0, 0, &ls0, &ls1, "lift")
+            || get_doubles(previous_o, &previous, n, 3, 0, &ps0, &ps1, "previous"))
+        goto done;
+    if (get_doubles(hook_o, &hook, -1, 3, 1, &hs0, &hs1, "hook"))
+        goto done;
+    Py_ssize_t nlocal = hook.shape[0];
+    const Py_ssize_t *row = rows.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (row[p] < 0 || row[p] >= nlocal) {
+            PyErr_SetString(PyExc_IndexError, "write_drag: a row lies outside the drag hook");
+            goto done;
+        }
+    }
+    const double *s = seen.buf, *t = target.buf, *b = coefficient.buf, *e = explicit.buf, *l = lift.buf,
+        *prev = previous.buf;
+    double *h = hook.buf, *f = force.buf, *imp = impulse.buf;
+    double whole = steps * timestep, share = steps - 0.5;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double beta = b[p * cs0];
+        for (int c = 0; c < 3; c++) {
+            double t_c = t[p * ts0 + c * ts1];
+            double fc = c < 2 ? s[p * ss0 + c * ss1] - t_c : 0.0 - t_c;
+            fc *= beta;
+            fc += e[p * es0 + c * es1];
+            f[3 * p + c] = fc;
+            double written = c == 1 ? fc + l[p * ls0] : fc;
+            imp[3 * p + c] = setup ? whole * written : timestep * (share * written + 0.5 * prev[p * ps0 + c * ps1]);
+            h[row[p] * hs0 + c * hs1] = written;
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release_all(views, 10);
+    return result;
+}
+
+/* record_exchange(velocity, position, seen, shelter, fluctuation, impulse, sample, impulse_sum)
+ *
+ * The per-grain part of Coupler._record_exchange for n grains: velocity, position, impulse
+ * (n, 3), seen, fluctuation (n, 2), shelter (n,), any strides; sample (6, n) and impulse_sum
+ * (2,) contiguous outputs:
+ *     sample[0:3] = velocity.T                         (u, v, w)
+ *     sample[3] = position[:, 2]                       (z)
+ *     sample[4:6] = (seen * shelter[:, None] + fluctuation).T   (fluid_u, fluid_v)
+ *     impulse_sum = impulse[:, :2].sum(axis=0)
+ * numpy reduces axis 0 of an (n, 2) array of rows of 3 by adding the rows in turn to the
+ * identity 0.0 (not pairwise: the inner loop runs along the 2 columns; tests/
+ * test_kernels_native.py checks n = 0 to 300, 1000 and 5000). */
+static PyObject *record_exchange(PyObject *self, PyObject *args)
+{
+    PyObject *velocity_o, *position_o, *seen_o, *shelter_o, *fluctuation_o, *impulse_o, *result = NULL;
+    Py_buffer velocity = {0}, position = {0}, seen = {0}, shelter = {0}, fluctuation = {0}, impulse = {0},
+        sample = {0}, impulse_sum = {0};
+    Py_buffer *views[] = {&velocity, &position, &seen, &shelter, &fluctuation, &impulse, &sample, &impulse_sum};
+    Py_ssize_t vs0, vs1, xs0, xs1, ss0, ss1, hs0, hs1, fs0, fs1, is0, is1;
+    if (!PyArg_ParseTuple(args, "OOOOOOw*w*", &velocity_o, &position_o, &seen_o, &shelter_o, &fluctuation_o,
+                          &impulse_o, &sample, &impulse_sum))
+        return NULL;
+    Py_ssize_t n = sample.len / 8 / 6;
+    if (check_size(&sample, 6 * n, 8, "sample") || check_size(&impulse_sum, 2, 8, "impulse_sum")
+            || get_doubles(velocity_o, &velocity, n, 3, 0, &vs0, &vs1, "velocity")
+            || get_doubles(position_o, &position, n, 3, 0, &xs0, &xs1, "position")
+            || get_doubles(seen_o, &seen, n, 2, 0, &ss0, &ss1, "seen")
+            || get_doubles(shelter_o, &shelter, n, 0, 0, &hs0, &hs1, "shelter")
+            || get_doubles(fluctuation_o, &fluctuation, n, 2, 0, &fs0, &fs1, "fluctuation")
+            || get_doubles(impulse_o, &impulse, n, 3, 0, &is0, &is1, "impulse"))
+        goto done;
+    const double *vel = velocity.buf, *pos = position.buf, *s = seen.buf, *sh = shelter.buf, *fl = fluctuation.buf,
+        *imp = impulse.buf;
+    double *out = sample.buf, *sum = impulse_sum.buf;
+    double sum_x = 0.0, sum_y = 0.0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        for (int c = 0; c < 3; c++)
+            out[c * n + p] = vel[p * vs0 + c * vs1];
+        out[3 * n + p] = pos[p * xs0 + 2 * xs1];
+        for (int c = 0; c < 2; c++) {
+            double fluid = s[p * ss0 + c * ss1] * sh[p * hs0];
+            fluid += fl[p * fs0 + c * fs1];
+            out[(4 + c) * n + p] = fluid;
+        }
+        sum_x += imp[p * is0];
+        sum_y += imp[p * is0 + is1];
+    }
+    sum[0] = sum_x;
+    sum[1] = sum_y;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release_all(views, 8);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -796,6 +1088,10 @@ static PyMethodDef methods[] = {
     {"non_drag_forces", non_drag_forces, METH_VARARGS, "coupler.grains.NonDragForces.estimate"},
     {"profiles", profiles, METH_VARARGS, "the profile bins of statistics.ParticleStatistics.record"},
     {"collisions", collisions, METH_VARARGS, "statistics.ParticleStatistics._collisions"},
+    {"count_type", count_type, METH_VARARGS, "how many atoms are of a type (coupler.Coupler._read_grains)"},
+    {"read_grains", read_grains, METH_VARARGS, "coupler.Coupler._read_grains"},
+    {"write_drag", write_drag, METH_VARARGS, "coupler.Coupler._write_drag"},
+    {"record_exchange", record_exchange, METH_VARARGS, "the per-grain part of coupler.Coupler._record_exchange"},
     {NULL, NULL, 0, NULL},
 };
 

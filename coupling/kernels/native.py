@@ -226,3 +226,51 @@ def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: 
         float(angle_bins_per_degree), contiguous(stokes_edges, dtype=float), impact_hist, rebound_hist, stokes_hist,
         hits)
     return (hits[:, :n_hits], bool(deferred), *sums)
+
+
+_INT32 = np.dtype(np.int32)
+
+
+def read_grains(types: np.ndarray, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray, mobile_type: int,
+                length_x: float, y_origin: float, crest: float | None) -> tuple:
+    """The grains of type ``mobile_type`` among the engine's per-atom arrays ``types``, ``ids``
+    (int32, nlocal) and ``position``, ``velocity`` (nlocal, 3) (``coupler.Coupler._read_grains``
+    and its ``_drag_height``; ``crest``: where sheltered grains take their drag, None without
+    sheltering). Returns ``(rows, ids, x, y, position, velocity, y_drag)``, new arrays (x, y and
+    a y_drag of its own rows of one block), ``y_drag`` the same object as ``y`` when no grain
+    lies below the crest."""
+    _refuse_other_dtypes("read_grains", ("types", "position", "velocity", "ids"), [types, position, velocity, ids],
+                         [_INT32, _FLOAT64, _FLOAT64, _INT32])
+    n = _native.count_type(types, mobile_type)
+    rows = np.empty(n, dtype=np.intp)
+    grain_ids = np.empty(n, dtype=np.int32)
+    grain_position, grain_velocity = np.empty((n, 3)), np.empty((n, 3))
+    heights = np.empty((3, n))
+    below = _native.read_grains(types, mobile_type, position, velocity, ids, length_x, y_origin,
+                                None if crest is None else float(crest), rows, grain_ids, grain_position,
+                                grain_velocity, heights)
+    x, y, y_drag = heights
+    return rows, grain_ids, x, y, grain_position, grain_velocity, y_drag if below else y
+
+
+def write_drag(seen: np.ndarray, target: np.ndarray, coefficient: np.ndarray, explicit: np.ndarray, lift: np.ndarray,
+               previous: np.ndarray, steps: int, timestep: float, setup: bool, rows: np.ndarray,
+               hook: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The drag (n, 3) [N] of ``coupler.Coupler._write_drag`` and the impulse it and the lift give
+    over the interval (``grains.interval_impulse``) [N s], written with the lift into the rows
+    ``rows`` (intp) of the engine's drag ``hook`` (nlocal, 3); the float64 inputs of any strides."""
+    n = rows.size
+    force, impulse = np.empty((n, 3)), np.empty((n, 3))
+    _native.write_drag(seen, target, coefficient, explicit, lift, previous, steps, timestep, setup, rows, hook,
+                       force, impulse)
+    return force, impulse
+
+
+def record_exchange(velocity: np.ndarray, position: np.ndarray, seen: np.ndarray, shelter: np.ndarray,
+                    fluctuation: np.ndarray, impulse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The per-grain part of ``coupler.Coupler._record_exchange``: the sample's u, v, w, z,
+    fluid_u and fluid_v, the rows (6, n) of one new block, and the impulse summed over the
+    grains, x and y (2,) [N s], as numpy sums ``impulse[:, :2].sum(axis=0)``."""
+    sample, impulse_sum = np.empty((6, velocity.shape[0])), np.empty(2)
+    _native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse, sample, impulse_sum)
+    return sample, impulse_sum
