@@ -558,7 +558,11 @@ class Coupler:
         particle_impulse = self.ranks.sum(impulse)
         if self.fluid_first:
             components = 2 if self.grid.nx > 1 else 1  # the 1DV fluid has no V equation
-            self.exchange = Exchange(particle_impulse, self.applied.impulse(self.volumes), components)
+            if native.enabled:  # AppliedExchange.impulse, compiled (``native.fluid_impulse``)
+                fluid_impulse = native.fluid_impulse(self.applied, self.volumes)
+            else:
+                fluid_impulse = self.applied.impulse(self.volumes)
+            self.exchange = Exchange(particle_impulse, fluid_impulse, components)
             self.exchange_record.add(self.exchange)
         else:
             self.exchange = Exchange(particle_impulse, None)

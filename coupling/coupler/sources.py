@@ -52,7 +52,7 @@ class Exchange:
             return None
         c = self.components
         # in Python floats: one or two components (the same operations as numpy's on them)
-        particles, fluid = self.particles[:c].tolist(), self.fluid[:c].tolist()
+        particles, fluid = self.particles.tolist()[:c], self.fluid.tolist()[:c]
         scale = _max_abs(particles) or 1.0
         return _max_abs([p + f for p, f in zip(particles, fluid)]) / scale
 
@@ -60,20 +60,25 @@ class Exchange:
 class ExchangeRecord:
     """The exchange over a run: the largest relative mismatch of an interval (``max``) and
     the cumulative one, max |sum_n (p_n + f_n)| / max sum_n |p_n| over the components
-    (``cumulative``); both None while nothing was exchanged."""
+    (``cumulative``); both None while nothing was exchanged.
+
+    ``sum`` and ``scale`` (x, y) are lists of Python floats (added as numpy adds float64, with
+    none of its per-element cost); ``state_dict`` gives them as arrays.
+    """
 
     def __init__(self):
         self.max: float | None = None
-        self.sum = np.zeros(2)
-        self.scale = np.zeros(2)
+        self.sum = [0.0, 0.0]
+        self.scale = [0.0, 0.0]
         self.intervals = 0
 
     def add(self, exchange: Exchange) -> None:
         error = exchange.relative_error
         self.max = error if self.max is None else max(self.max, error)
+        particles, fluid = exchange.particles.tolist(), exchange.fluid.tolist()
         for i in range(exchange.components):  # one or two: element by element
-            p = float(exchange.particles[i])
-            self.sum[i] += p + float(exchange.fluid[i])
+            p = particles[i]
+            self.sum[i] += p + fluid[i]
             self.scale[i] += abs(p)
         self.intervals += 1
 
@@ -84,12 +89,13 @@ class ExchangeRecord:
         return float(np.max(np.abs(self.sum))) / (float(np.max(self.scale)) or 1.0)
 
     def state_dict(self) -> dict:
-        return {"max": self.max, "sum": self.sum.copy(), "scale": self.scale.copy(), "intervals": self.intervals}
+        return {"max": self.max, "sum": np.array(self.sum), "scale": np.array(self.scale),
+                "intervals": self.intervals}
 
     def load_state_dict(self, state: dict) -> None:
         self.max = None if state["max"] is None else float(state["max"])
-        self.sum = np.array(state["sum"], dtype=float)
-        self.scale = np.array(state["scale"], dtype=float)
+        self.sum = np.array(state["sum"], dtype=float).tolist()
+        self.scale = np.array(state["scale"], dtype=float).tolist()
         self.intervals = int(state["intervals"])
 
 

@@ -790,30 +790,36 @@ done:
  * number of rows, view->shape[0]), of any strides: the coupler's per-grain arrays are often
  * columns or transposes of others. Its strides in doubles go to s0 (along the rows) and s1
  * (along the columns; 0 for a vector). */
-/* Whether a buffer format is float64 in the machine's byte order ("d", as numpy gives it, or
- * "<d" on a little-endian machine, as ctypes' arrays, the engine's views, give it) */
-static int native_float64(const char *format)
+/* Whether a buffer format is the type ``code`` ('d' float64, 'i' int32) in the machine's byte
+ * order: "d", as numpy gives it, or "<d" on a little-endian machine, as ctypes' arrays (the
+ * engine's views) give it */
+static int native_format(const char *format, char code)
 {
     const union { unsigned short word; unsigned char first; } probe = {1};
     if (format == NULL)
         return 0;
     if (*format == '@' || *format == '=' || (*format == '<' && probe.first == 1) || (*format == '>' && probe.first == 0))
         format++;
-    return strcmp(format, "d") == 0;
+    return format[0] == code && format[1] == '\0';
 }
 
-static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize_t cols, int writable,
-                       Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
+/* An array argument of float64 (code 'd') or int32 ('i') of shape (rows,) (cols = 0) or (rows,
+ * cols) (rows or cols < 0: any number, view->shape[0] or [1]), of any strides: the coupler's
+ * per-grain arrays are often columns or transposes of others. Its strides in items go to s0
+ * (along the rows) and s1 (along the columns; 0 for a vector). */
+static int get_array(PyObject *obj, Py_buffer *view, char code, Py_ssize_t rows, Py_ssize_t cols, int writable,
+                     Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
 {
     int ndim = cols ? 2 : 1;
+    Py_ssize_t itemsize = code == 'd' ? 8 : 4;
     if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
         return -1;
-    if (!native_float64(view->format) || view->itemsize != 8) {
-        PyErr_Format(PyExc_TypeError, "%s: float64 expected, not the buffer format %s", name,
-                     view->format ? view->format : "B");
+    if (!native_format(view->format, code) || view->itemsize != itemsize) {
+        PyErr_Format(PyExc_TypeError, "%s: %s expected, not the buffer format %s", name,
+                     code == 'd' ? "float64" : "int32", view->format ? view->format : "B");
         goto fail;
     }
-    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows) || (ndim == 2 && view->shape[1] != cols)) {
+    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows) || (ndim == 2 && cols >= 0 && view->shape[1] != cols)) {
         if (ndim == 2)
             PyErr_Format(PyExc_ValueError, "%s: shape (%zd, %zd) expected", name, rows, cols);
         else
@@ -821,17 +827,23 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize
         goto fail;
     }
     for (int k = 0; k < ndim; k++) {
-        if (view->strides[k] % 8 != 0) {
-            PyErr_Format(PyExc_ValueError, "%s: strides not a multiple of 8 bytes", name);
+        if (view->strides[k] % itemsize != 0) {
+            PyErr_Format(PyExc_ValueError, "%s: strides not a multiple of the item size", name);
             goto fail;
         }
     }
-    *s0 = view->strides[0] / 8;
-    *s1 = ndim == 2 ? view->strides[1] / 8 : 0;
+    *s0 = view->strides[0] / itemsize;
+    *s1 = ndim == 2 ? view->strides[1] / itemsize : 0;
     return 0;
 fail:
     PyBuffer_Release(view);
     return -1;
+}
+
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize_t cols, int writable,
+                       Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
+{
+    return get_array(obj, view, 'd', rows, cols, writable, s0, s1, name);
 }
 
 static void release_all(Py_buffer **views, int count)
@@ -857,22 +869,18 @@ static double np_remainder(double a, double b)
     return mod;
 }
 
-/* count_type(types, wanted) -> n: how many of the atom types (int32) are ``wanted`` */
+/* count_type(types, wanted) -> n: how many of the atom types (int32, any strides) are ``wanted`` */
 static PyObject *count_type(PyObject *self, PyObject *args)
 {
-    Py_buffer types;
+    PyObject *types_o;
+    Py_buffer types = {0};
+    Py_ssize_t s0, s1, n = 0;
     int wanted;
-    if (!PyArg_ParseTuple(args, "y*i", &types, &wanted))
+    if (!PyArg_ParseTuple(args, "Oi", &types_o, &wanted) || get_array(types_o, &types, 'i', -1, 0, 0, &s0, &s1, "types"))
         return NULL;
-    if (types.len % 4 != 0) {
-        PyErr_SetString(PyExc_ValueError, "count_type: types must be int32");
-        PyBuffer_Release(&types);
-        return NULL;
-    }
     const int *t = types.buf;
-    Py_ssize_t n = 0, nlocal = types.len / 4;
-    for (Py_ssize_t r = 0; r < nlocal; r++)
-        n += t[r] == wanted;
+    for (Py_ssize_t r = 0; r < types.shape[0]; r++)
+        n += t[r * s0] == wanted;
     PyBuffer_Release(&types);
     return PyLong_FromSsize_t(n);
 }
@@ -881,7 +889,8 @@ static PyObject *count_type(PyObject *self, PyObject *args)
  *             heights) -> below
  *
  * Coupler._read_grains and _drag_height over the engine's per-atom arrays types, id (int32,
- * nlocal) and x, v (nlocal, 3), into the n = count_type(types, wanted) outputs:
+ * nlocal) and x, v (nlocal, 3), any strides, into the n = count_type(types, wanted) outputs
+ * (contiguous):
  *     rows = (types == wanted).nonzero()[0]          (intp)
  *     position, velocity, ids = x[rows], v[rows], id[rows]
  *     heights[0] = position[:, 0] % length_x         (numpy's remainder: np_remainder)
@@ -890,20 +899,27 @@ static PyObject *count_type(PyObject *self, PyObject *args)
  *     heights[2] = np.maximum(y, crest)              (below = 1; else heights[2] is untouched) */
 static PyObject *read_grains(PyObject *self, PyObject *args)
 {
-    Py_buffer types, x, v, id, rows, ids, position, velocity, heights;
+    PyObject *types_o, *x_o, *v_o, *id_o, *crest_o, *result = NULL;
+    Py_buffer types = {0}, x = {0}, v = {0}, id = {0}, rows = {0}, ids = {0}, position = {0}, velocity = {0},
+        heights = {0};
+    Py_buffer *views[] = {&types, &x, &v, &id, &rows, &ids, &position, &velocity, &heights};
+    Py_ssize_t ts0, ts1, xs0, xs1, vs0, vs1, is0, is1;
     int wanted;
     double length_x, y_origin;
-    PyObject *crest_object, *result = NULL;
-    if (!PyArg_ParseTuple(args, "y*iy*y*y*ddOw*w*w*w*w*", &types, &wanted, &x, &v, &id, &length_x, &y_origin,
-                          &crest_object, &rows, &ids, &position, &velocity, &heights))
+    if (!PyArg_ParseTuple(args, "OiOOOddOw*w*w*w*w*", &types_o, &wanted, &x_o, &v_o, &id_o, &length_x, &y_origin,
+                          &crest_o, &rows, &ids, &position, &velocity, &heights))
         return NULL;
-    Py_ssize_t nlocal = types.len / 4, n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
-    int sheltered = crest_object != Py_None;
-    double crest = sheltered ? PyFloat_AsDouble(crest_object) : 0.0;
+    Py_ssize_t n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    int sheltered = crest_o != Py_None;
+    double crest = sheltered ? PyFloat_AsDouble(crest_o) : 0.0;
     if (sheltered && crest == -1.0 && PyErr_Occurred())
         goto done;
-    if (check_size(&types, nlocal, 4, "types") || check_size(&x, 3 * nlocal, 8, "x")
-            || check_size(&v, 3 * nlocal, 8, "v") || check_size(&id, nlocal, 4, "id")
+    if (get_array(types_o, &types, 'i', -1, 0, 0, &ts0, &ts1, "types"))
+        goto done;
+    Py_ssize_t nlocal = types.shape[0];
+    if (get_array(id_o, &id, 'i', nlocal, 0, 0, &is0, &is1, "id")
+            || get_doubles(x_o, &x, nlocal, 3, 0, &xs0, &xs1, "x")
+            || get_doubles(v_o, &v, nlocal, 3, 0, &vs0, &vs1, "v")
             || check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&ids, n, 4, "ids")
             || check_size(&position, 3 * n, 8, "position") || check_size(&velocity, 3 * n, 8, "velocity")
             || check_size(&heights, 3 * n, 8, "heights"))
@@ -916,17 +932,17 @@ static PyObject *read_grains(PyObject *self, PyObject *args)
     Py_ssize_t p = 0;
     int below = 0;
     for (Py_ssize_t r = 0; r < nlocal; r++) {
-        if (t[r] != wanted)
+        if (t[r * ts0] != wanted)
             continue;
         if (p == n) {
             PyErr_SetString(PyExc_ValueError, "read_grains: more grains of the type than rows");
             goto done;
         }
         row[p] = r;
-        grain_id[p] = atom_id[r];
+        grain_id[p] = atom_id[r * is0];
         for (int c = 0; c < 3; c++) {
-            pos[3 * p + c] = xa[3 * r + c];
-            vel[3 * p + c] = va[3 * r + c];
+            pos[3 * p + c] = xa[r * xs0 + c * xs1];
+            vel[3 * p + c] = va[r * vs0 + c * vs1];
         }
         gx[p] = np_remainder(pos[3 * p], length_x);
         gy[p] = pos[3 * p + 1] - y_origin;
@@ -942,15 +958,7 @@ static PyObject *read_grains(PyObject *self, PyObject *args)
             y_drag[p] = np_max(gy[p], crest);
     result = PyBool_FromLong(below);
 done:
-    PyBuffer_Release(&types);
-    PyBuffer_Release(&x);
-    PyBuffer_Release(&v);
-    PyBuffer_Release(&id);
-    PyBuffer_Release(&rows);
-    PyBuffer_Release(&ids);
-    PyBuffer_Release(&position);
-    PyBuffer_Release(&velocity);
-    PyBuffer_Release(&heights);
+    release_all(views, 9);
     return result;
 }
 
@@ -1078,6 +1086,55 @@ done:
     return result;
 }
 
+/* fluid_impulse(force_x, force_y, volumes, dt, out) -> done
+ *
+ * cfd.state.AppliedExchange.impulse, as Coupler._record_exchange takes it: out (2,) =
+ *     np.array([np.sum(force_x * volumes), np.sum(force_y * volumes)]) * dt
+ * for float64 arrays of one shape (ny, nx), all C-contiguous: numpy's product is then
+ * C-contiguous and its sum the pairwise sum of its ny nx values in memory order (numpy_sum).
+ * Other layouts (numpy's order would follow them) return False with out untouched: the caller
+ * takes numpy's. */
+static PyObject *fluid_impulse(PyObject *self, PyObject *args)
+{
+    PyObject *fx_o, *fy_o, *volumes_o, *result = NULL;
+    Py_buffer fx = {0}, fy = {0}, volumes = {0}, out = {0};
+    Py_buffer *views[] = {&fx, &fy, &volumes, &out};
+    Py_ssize_t s0, s1;
+    double dt, *product = NULL;
+    if (!PyArg_ParseTuple(args, "OOOdw*", &fx_o, &fy_o, &volumes_o, &dt, &out))
+        return NULL;
+    if (check_size(&out, 2, 8, "out") || get_doubles(volumes_o, &volumes, -1, -1, 0, &s0, &s1, "volumes"))
+        goto done;
+    Py_ssize_t ny = volumes.shape[0], nx = volumes.shape[1], cells = ny * nx;
+    if (get_doubles(fx_o, &fx, ny, nx, 0, &s0, &s1, "force_x") || get_doubles(fy_o, &fy, ny, nx, 0, &s0, &s1, "force_y"))
+        goto done;
+    if (!PyBuffer_IsContiguous(&fx, 'C') || !PyBuffer_IsContiguous(&fy, 'C') || !PyBuffer_IsContiguous(&volumes, 'C')) {
+        result = Py_False;
+        Py_INCREF(result);
+        goto done;
+    }
+    product = PyMem_Malloc((size_t)(cells ? cells : 1) * sizeof(double));
+    if (product == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const double *f[2] = {fx.buf, fy.buf}, *vol = volumes.buf;
+    double *o = out.buf, sums[2];
+    for (int c = 0; c < 2; c++) {
+        for (Py_ssize_t k = 0; k < cells; k++)
+            product[k] = f[c][k] * vol[k];
+        sums[c] = numpy_sum(product, cells);
+    }
+    o[0] = sums[0] * dt;
+    o[1] = sums[1] * dt;
+    result = Py_True;
+    Py_INCREF(result);
+done:
+    PyMem_Free(product);
+    release_all(views, 4);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -1092,6 +1149,7 @@ static PyMethodDef methods[] = {
     {"read_grains", read_grains, METH_VARARGS, "coupler.Coupler._read_grains"},
     {"write_drag", write_drag, METH_VARARGS, "coupler.Coupler._write_drag"},
     {"record_exchange", record_exchange, METH_VARARGS, "the per-grain part of coupler.Coupler._record_exchange"},
+    {"fluid_impulse", fluid_impulse, METH_VARARGS, "cfd.state.AppliedExchange.impulse of C-contiguous arrays"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -228,27 +228,21 @@ def collisions(ids: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray, v: 
     return (hits[:, :n_hits], bool(deferred), *sums)
 
 
-_INT32 = np.dtype(np.int32)
-
-
 def read_grains(types: np.ndarray, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray, mobile_type: int,
                 length_x: float, y_origin: float, crest: float | None) -> tuple:
     """The grains of type ``mobile_type`` among the engine's per-atom arrays ``types``, ``ids``
-    (int32, nlocal) and ``position``, ``velocity`` (nlocal, 3) (``coupler.Coupler._read_grains``
-    and its ``_drag_height``; ``crest``: where sheltered grains take their drag, None without
-    sheltering). Returns ``(rows, ids, x, y, position, velocity, y_drag)``, new arrays (x, y and
-    a y_drag of its own rows of one block), ``y_drag`` the same object as ``y`` when no grain
-    lies below the crest."""
-    _refuse_other_dtypes("read_grains", ("types", "position", "velocity", "ids"), [types, position, velocity, ids],
-                         [_INT32, _FLOAT64, _FLOAT64, _INT32])
+    (int32, nlocal) and ``position``, ``velocity`` (float64, nlocal, 3), of any strides
+    (``coupler.Coupler._read_grains`` and its ``_drag_height``; ``crest``: where sheltered grains
+    take their drag, None without sheltering). Returns ``(rows, ids, x, y, position, velocity,
+    y_drag)``, new arrays (x, y and y_drag the rows of one block), ``y_drag`` the same object as
+    ``y`` when no grain lies below the crest."""
     n = _native.count_type(types, mobile_type)
     rows = np.empty(n, dtype=np.intp)
     grain_ids = np.empty(n, dtype=np.int32)
     grain_position, grain_velocity = np.empty((n, 3)), np.empty((n, 3))
     heights = np.empty((3, n))
-    below = _native.read_grains(types, mobile_type, position, velocity, ids, length_x, y_origin,
-                                None if crest is None else float(crest), rows, grain_ids, grain_position,
-                                grain_velocity, heights)
+    below = _native.read_grains(types, mobile_type, position, velocity, ids, length_x, y_origin, crest, rows,
+                                grain_ids, grain_position, grain_velocity, heights)
     x, y, y_drag = heights
     return rows, grain_ids, x, y, grain_position, grain_velocity, y_drag if below else y
 
@@ -274,3 +268,13 @@ def record_exchange(velocity: np.ndarray, position: np.ndarray, seen: np.ndarray
     sample, impulse_sum = np.empty((6, velocity.shape[0])), np.empty(2)
     _native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse, sample, impulse_sum)
     return sample, impulse_sum
+
+
+def fluid_impulse(applied, cell_volumes: np.ndarray) -> np.ndarray:
+    """``applied.impulse(cell_volumes)`` (``cfd.state.AppliedExchange``, (2,) [N s]): compiled
+    when its force fields and ``cell_volumes`` are C-contiguous float64 of one shape, numpy's
+    otherwise (its order of summation would follow their layout)."""
+    out = np.empty(2)
+    if _native.fluid_impulse(applied.force_x, applied.force_y, cell_volumes, applied.dt, out):
+        return out
+    return applied.impulse(cell_volumes)
