@@ -21,7 +21,7 @@ from coupling.config.settings import ParticleConfig
 from coupling.coupler.budget import ColumnBudget
 from coupling.coupler.grains import GrainCount, NonDragForces, implicit_drag, interval_impulse
 from coupling.coupler.overlap import OverlapWorker, switch_interval
-from coupling.coupler.sources import SourceAverage, x_average
+from coupling.coupler.sources import Exchange, ExchangeRecord, SourceAverage, x_average
 from coupling.coupler.timing import Timings
 from coupling.engine.bed import FluidFacts
 
@@ -491,3 +491,30 @@ def test_centre_gradient_is_numpys_gradient_to_the_bit(spacing):
     assert gradient.uniform == (spacing == "uniform")
     for f in (rng.normal(size=(12, 1)), rng.normal(size=(12, 5)) * 1e-3, np.zeros((12, 2))):
         assert np.array_equal(_bits(gradient(f)), _bits(np.gradient(f, y, axis=0)))
+
+
+def test_exchange_record_sums_as_float64_arrays_would_and_keeps_its_state():
+    """The record's sums (Python floats) are those of float64 arrays added element by element;
+    ``state_dict`` gives them as arrays, and a record loaded from it goes on alike."""
+    rng = np.random.default_rng(4)
+    exchanges = [Exchange(rng.normal(size=2) * 1e-7, rng.normal(size=2) * 1e-7, components)
+                 for components in (1, 2, 2, 1, 2)]
+    record = ExchangeRecord()
+    total, scale = np.zeros(2), np.zeros(2)
+    for exchange in exchanges[:3]:
+        record.add(exchange)
+        c = exchange.components
+        total[:c] += exchange.particles[:c] + exchange.fluid[:c]
+        scale[:c] += np.abs(exchange.particles[:c])
+    state = record.state_dict()
+    assert state["sum"].dtype == state["scale"].dtype == np.float64
+    assert state["sum"].tobytes() == total.tobytes() and state["scale"].tobytes() == scale.tobytes()
+    assert state["intervals"] == 3 and state["max"] == max(e.relative_error for e in exchanges[:3])
+    resumed = ExchangeRecord()
+    resumed.load_state_dict(state)
+    for exchange in exchanges[3:]:
+        record.add(exchange)
+        resumed.add(exchange)
+    assert resumed.cumulative == record.cumulative
+    final = record.state_dict()
+    assert record.cumulative == float(np.max(np.abs(final["sum"]))) / float(np.max(final["scale"]))

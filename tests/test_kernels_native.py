@@ -23,20 +23,27 @@ loops (``setup.py``): the test fails if they are missing there, and is skipped e
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from cfd import native as fluid_native
 from cfd.grid import Grid
+from cfd.state import AppliedExchange
 from coupling.config.case import Case
 from coupling.coupler.coupler import Coupler
+from coupling.coupler.grains import GrainCount
+from coupling.coupler.ranks import Ranks
+from coupling.coupler.sources import ExchangeRecord
+from coupling.engine.bed import BED_TYPE, MOBILE_TYPE
 from coupling.engine.liggghts import Liggghts
 from coupling.kernels import drag, exchange, native
 
@@ -503,3 +510,296 @@ def test_particle_statistics_of_coupled_intervals_equal_numpys(tmp_path, monkeyp
             monkeypatch.setattr(native, "enabled", coupler_loops)
     assert_same_bits(stats[True].state_dict(), stats[False].state_dict())
     assert stats[False].count.sum() > 0 and stats[False].n_impacts > 0  # 11 here
+
+
+# -- the coupler's read of the grains, its drag hook and its exchange record ----------------------
+def engine_view(values: np.ndarray, ctype) -> np.ndarray:
+    """``values`` in a ctypes block, viewed as the engine wrapper views LIGGGHTS' per-atom arrays
+    (``np.ctypeslib.as_array``: buffer format "<d" or "<i", not numpy's "d" or "i")."""
+    block = (ctype * max(values.size, 1))()
+    view = np.ctypeslib.as_array(block)[:values.size].reshape(values.shape)
+    view[...] = values
+    return view
+
+
+class StandInEngine:
+    """The per-atom arrays of a LIGGGHTS instance that the coupler reads (``atom_array``,
+    ``fix_array``), held in ctypes blocks like the engine's."""
+
+    def __init__(self, types, position, velocity, ids, hook):
+        self.arrays = {"type": engine_view(types, ctypes.c_int), "x": engine_view(position, ctypes.c_double),
+                       "v": engine_view(velocity, ctypes.c_double), "id": engine_view(ids, ctypes.c_int),
+                       "drag": engine_view(hook, ctypes.c_double)}
+
+    def atom_array(self, name):
+        return self.arrays[name]
+
+    def fix_array(self, name):
+        return self.arrays[name]
+
+
+class TwoRanks:
+    """A communicator of two ranks whose other rank holds the same numbers (``Allreduce``
+    doubles them): the coupler's sums over the ranks must still be taken."""
+
+    def Get_size(self):
+        return 2
+
+    def Get_rank(self):
+        return 0
+
+    def Allreduce(self, send, out, op):
+        out[...] = send + send
+
+
+class CouplerParts(Coupler):
+    """A coupler without its phases: what ``_read_grains``, ``_write_drag`` and ``_record_exchange``
+    read of it (the engine a ``StandInEngine``, the fluid's applied exchange made up)."""
+
+    def __init__(self, engine, sheltering=True, crest=0.0015, nx=1, fluid_first=True, setup=False, comm=None,
+                 applied=None):
+        self.lmp = engine
+        self.case = SimpleNamespace(domain=SimpleNamespace(length_x=0.06), bed=SimpleNamespace(sheltering=sheltering),
+                                    particles=SimpleNamespace(diameter=0.002), dem=SimpleNamespace(timestep=2e-5))
+        self.rough_wall = True
+        self.dem = SimpleNamespace(y_origin=0.0137)
+        self.bed_facts = SimpleNamespace(crest_level=crest + 0.0137, trough_level=float("nan"))
+        self.ranks = Ranks(comm)
+        self.grain_count = GrainCount()
+        self.time = 0.0
+        self.n_steps = 50
+        self.needs_setup = setup
+        self.grid = SimpleNamespace(nx=nx)
+        self.volumes = np.linspace(1e-7, 3e-7, 40 * nx).reshape(40, nx)
+        self.applied = applied
+        self._fluid_first = fluid_first
+        self.exchange_record = ExchangeRecord()
+
+    @property
+    def fluid_first(self):
+        return self._fluid_first
+
+
+def stand_in_engine(nlocal: int, mobile: int, seed: int = 5) -> StandInEngine:
+    """``nlocal`` atoms of which ``mobile`` are mobile grains (the others bed grains, in between),
+    at x all over and beyond the period (negative, exact multiples of it, -0.0, NaN) and heights
+    about the crest of ``CouplerParts`` (some below it, some exactly at it, NaN)."""
+    rng = np.random.default_rng(seed)
+    types = np.full(nlocal, BED_TYPE, dtype=np.int32)
+    types[rng.permutation(nlocal)[:mobile]] = MOBILE_TYPE
+    position = np.column_stack([rng.uniform(-0.2, 0.2, nlocal), rng.uniform(0.0137, 0.02, nlocal),
+                                rng.uniform(0.0, 0.04, nlocal)])
+    special_x = [0.0, -0.0, 0.06, -0.06, 0.12, -0.18, 1e-300, -1e-300, np.nextafter(0.06, 0.0), np.nan, 1e17, -5e-324]
+    k = min(nlocal, len(special_x))
+    position[:k, 0] = special_x[:k]
+    if nlocal > 20:
+        position[12, 1] = 0.0137 + 0.0015  # at the crest (in fluid coordinates, to round-off)
+        position[13, 1] = np.nan
+    velocity = rng.normal(size=(nlocal, 3))
+    ids = rng.permutation(np.arange(1, 3 * nlocal + 2))[:nlocal].astype(np.int32)
+    hook = rng.normal(size=(nlocal, 3)) * 1e-4
+    return StandInEngine(types, position, velocity, ids, hook)
+
+
+GRAIN_FIELDS = ("rows", "ids", "x", "y", "position", "velocity", "y_drag")
+
+
+@pytest.mark.parametrize("nlocal, mobile", [(0, 0), (30, 0), (1, 1), (30, 7), (400, 150), (3000, 2999)])
+@pytest.mark.parametrize("sheltering, crest", [(False, 0.0015), (True, 0.0015), (True, -1.0)],
+                         ids=["unsheltered", "sheltered", "all-above-the-crest"])
+@pytest.mark.parametrize("comm", [None, TwoRanks()], ids=["serial", "two-ranks"])
+def test_reading_the_grains_equals_numpys(both, nlocal, mobile, sheltering, crest, comm):
+    """``Coupler._read_grains`` (rows, ids, positions, velocities, x modulo the period, y above
+    the fluid bed, where the drag samples the fluid) compiled and numpy's: the same arrays to the
+    bit (dtypes, shapes, NaN and zeros' signs: numpy's remainder keeps the divisor's sign), y_drag
+    the same object as y exactly when numpy's is (no grain sheltered below the crest), the
+    grains counted over the ranks."""
+    engine = stand_in_engine(nlocal, mobile)
+
+    def run():
+        parts = CouplerParts(engine, sheltering=sheltering, crest=crest, comm=comm)
+        with np.errstate(invalid="ignore"):  # NaN % L
+            grains = parts._read_grains()
+        return grains, parts.grain_count.expected
+
+    (compiled, count_c), (reference, count_n) = both(run)
+    for name in GRAIN_FIELDS:
+        assert_same_bits(getattr(compiled, name), getattr(reference, name), name)
+    assert (compiled.y_drag is compiled.y) == (reference.y_drag is reference.y)
+    below = sheltering and bool((reference.y < CouplerParts(engine, crest=crest).roughness_layer[0]).any())
+    assert (reference.y_drag is reference.y) == (not below)
+    assert below == (sheltering and crest > 0.0 and mobile > 20) or mobile <= 20
+    assert compiled.hook is engine.arrays["drag"] and count_c == count_n == (2 if comm else 1) * mobile
+    if mobile > 20:  # the special values went through
+        assert np.isnan(reference.x).any() and np.signbit(reference.x[reference.x == 0.0]).sum() == 0
+
+
+def drag_of(grains, seed: int = 8, lift: bool = True, sheltered: bool = True) -> SimpleNamespace:
+    """A made-up drag of the grains (``coupler._Drag``'s fields that the hook and the record read):
+    zeros of either sign in the target (0.0 - t_z is not -t_z there), sheltered grains."""
+    rng = np.random.default_rng(seed)
+    n = len(grains.ids)
+    target = rng.normal(size=(n, 3))
+    target[::5, 2] = 0.0
+    target[1::5, 2] = -0.0
+    shelter = rng.uniform(0.0, 1.0, n) if sheltered else np.ones(n)
+    explicit = rng.normal(size=(n, 3)) * 1e-5 if sheltered else np.zeros((n, 3))
+    if sheltered:
+        explicit[::5, 2] = -0.0  # (0.0 - 0.0) beta - 0.0 is +0.0; -t_z beta - 0.0 would be -0.0
+    return SimpleNamespace(coefficient=rng.uniform(1e-5, 1e-3, n), target=target,
+                           previous=grains.hook[grains.rows], fluctuation=rng.normal(size=(n, 2)) * 0.01,
+                           lift=rng.normal(size=n) * 1e-6 if lift else np.zeros(n), shelter=shelter, explicit=explicit)
+
+
+def seen_by(n: int, layout: str, seed: int = 9) -> np.ndarray:
+    """The fluid velocity (n, 2) the grains see, in the layouts the coupler makes it: the
+    transposed gather of the two-way fluid, the stacked columns of one-way runs, the 1DV zeros."""
+    rng = np.random.default_rng(seed)
+    if layout == "gathered":
+        return rng.uniform(0.0, 0.6, (2, n)).T
+    if layout == "stacked":
+        return np.column_stack([rng.uniform(0.0, 0.6, n), rng.normal(size=n) * 1e-3])
+    seen = np.zeros((n, 2))
+    seen[:, 0] = rng.uniform(0.0, 0.6, n)
+    return seen
+
+
+@pytest.mark.parametrize("mobile", [0, 1, 150])
+@pytest.mark.parametrize("setup", [False, True], ids=["held", "setup"])
+@pytest.mark.parametrize("layout", ["gathered", "stacked", "1dv"])
+@pytest.mark.parametrize("lift, sheltered", [(False, False), (True, True)], ids=["plain", "lift-sheltered"])
+def test_writing_the_drag_equals_numpys(both, mobile, setup, layout, lift, sheltered):
+    """``Coupler._write_drag`` compiled and numpy's: the drag, the impulse of the interval (a
+    setup's, or velocity Verlet's half-kick of the previous drag) and the whole drag hook after
+    it (the grains' rows written with the lift, the others untouched) the same to the bit."""
+
+    def run():
+        engine = stand_in_engine(400, mobile)
+        parts = CouplerParts(engine, setup=setup)
+        grains = parts._read_grains()
+        drag = drag_of(grains, lift=lift, sheltered=sheltered)
+        parts._write_drag(grains, drag, seen_by(mobile, layout))
+        return drag.force, drag.impulse, np.array(engine.arrays["drag"])
+
+    compiled, reference = both(run)
+    for name, c, r in zip(("force", "impulse", "hook"), compiled, reference):
+        assert_same_bits(c, r, name)
+    force, impulse, hook = reference
+    assert force.shape == impulse.shape == (mobile, 3)
+    before = stand_in_engine(400, mobile)
+    others = before.arrays["type"] != MOBILE_TYPE
+    assert_same_bits(hook[others], before.arrays["drag"][others], "the other rows")
+
+
+def applied_exchange(nx: int, layout: str) -> AppliedExchange:
+    """A made-up applied exchange of a 40-cell column (or two), C-contiguous or not."""
+    rng = np.random.default_rng(nx)
+    force_x = rng.normal(size=(40, nx)) * 10.0 ** rng.uniform(-6, 6, (40, nx))
+    force_y = rng.normal(size=(40, nx)) * 10.0 ** rng.uniform(-6, 6, (40, nx))
+    if layout == "transposed":
+        force_x = np.ascontiguousarray(force_x.T).T
+    return AppliedExchange(force_x=force_x, force_y=force_y if nx > 1 else np.zeros((40, 1)), U_drag=None,
+                           V_drag=None, dt=1e-3)
+
+
+SAMPLE_FIELDS = ("ids", "x", "y", "z", "u", "v", "w", "fluid_u", "fluid_v", "drag")
+
+
+@pytest.mark.parametrize("mobile", [0, 1, 9, 150])
+@pytest.mark.parametrize("fluid_first, nx, applied", [(True, 1, "contiguous"), (True, 2, "contiguous"),
+                                                      (True, 2, "transposed"), (False, 1, None)],
+                         ids=["two-way-1dv", "two-way-2d", "two-way-2d-transposed", "one-way"])
+@pytest.mark.parametrize("comm", [None, TwoRanks()], ids=["serial", "two-ranks"])
+def test_recording_the_exchange_equals_numpys(both, mobile, fluid_first, nx, applied, comm):
+    """``Coupler._record_exchange`` compiled and numpy's, over two intervals: the sample's arrays
+    (the sample's own, not views of the grains' arrays), the impulses of both phases (summed
+    over the ranks), the components and the exchange record the same to the bit."""
+    def run():
+        parts = CouplerParts(stand_in_engine(400, mobile), nx=nx, fluid_first=fluid_first, comm=comm,
+                             applied=applied and applied_exchange(nx, applied))
+        samples = []
+        for interval in range(2):
+            grains = parts._read_grains()
+            drag = drag_of(grains, seed=interval)
+            seen = seen_by(mobile, "gathered" if nx > 1 else "1dv", seed=interval)
+            parts._write_drag(grains, drag, seen)
+            parts._record_exchange(grains, drag, seen)
+            samples.append((parts.sample, parts.exchange))
+            for name in ("velocity", "position", "x"):  # the grains' arrays go; the sample's stay
+                getattr(grains, name)[...] = np.nan
+        return samples, parts.exchange_record.state_dict()
+
+    (compiled, record_c), (reference, record_n) = both(run)
+    for (sample_c, exchange_c), (sample_n, exchange_n) in zip(compiled, reference):
+        for name in SAMPLE_FIELDS:
+            assert_same_bits(getattr(sample_c, name), getattr(sample_n, name), name)
+        assert_same_bits(exchange_c.particles, exchange_n.particles, "particles")
+        assert exchange_c.components == exchange_n.components == (2 if nx > 1 else 1)
+        if fluid_first:
+            assert_same_bits(exchange_c.fluid, exchange_n.fluid, "fluid")
+        else:
+            assert exchange_c.fluid is exchange_n.fluid is None
+    assert_same_bits(record_c, record_n, "record")
+    assert record_n["intervals"] == (2 if fluid_first else 0)
+    if mobile:
+        assert not np.isnan(reference[0][0].u).any() and not np.isnan(reference[0][0].z).any()
+
+
+@pytest.mark.parametrize("n", list(range(0, 301)) + [1000, 5000])
+def test_the_impulse_summed_over_the_grains_adds_them_in_turn_as_numpy(both, n):
+    """``impulse[:, :2].sum(axis=0)`` of an (n, 3) array: numpy's reduction over the rows runs its
+    inner loop along the two columns and adds the rows in turn to 0.0 (not the pairwise sum of a
+    contiguous vector, which differs from it in the last bits beyond 8 values); the compiled
+    record adds them so, to the bit at every n (values of 16 decades, so that any other order
+    shows)."""
+    rng = np.random.default_rng(n)
+    impulse = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-8, 8, (n, 3))
+    in_turn = []
+    for c in range(2):
+        total = 0.0
+        for value in impulse[:, c].tolist():
+            total += value
+        in_turn.append(total)
+    assert_same_bits(impulse[:, :2].sum(axis=0), np.array(in_turn))
+    velocity, position = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    seen, fluctuation, shelter = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)), rng.uniform(0.0, 1.0, n)
+    sample, summed = native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse)
+    assert_same_bits(summed, np.array(in_turn))
+    assert_same_bits(sample, np.concatenate([velocity.T, position[:, 2:].T, (seen * shelter[:, None] + fluctuation).T]))
+
+
+def test_pairwise_sums_would_differ_from_the_impulse_sum():
+    """The sums of the test above tell the orders apart: numpy's pairwise sum of a contiguous
+    column differs from its in-turn axis-0 reduction for most of these n."""
+    differing = 0
+    for n in range(9, 301):
+        rng = np.random.default_rng(n)
+        impulse = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-8, 8, (n, 3))
+        differing += impulse[:, 0].copy().sum() != impulse[:, :2].sum(axis=0)[0]
+    assert differing > 100
+
+
+def test_the_compiled_hook_and_record_refuse_what_they_do_not_know():
+    """Arrays of another dtype or shape are refused (TypeError, ValueError), rows outside the
+    hook are an IndexError, with the hook untouched."""
+    module = compiled_module()
+    n = 4
+    good = dict(seen=np.zeros((n, 2)), target=np.zeros((n, 3)), coefficient=np.ones(n), explicit=np.zeros((n, 3)),
+                lift=np.zeros(n), previous=np.zeros((n, 3)))
+    hook = np.zeros((6, 3))
+
+    def write(rows=np.arange(n), **change):
+        arrays = {**good, **change}
+        module.write_drag(*arrays.values(), 50, 2e-5, False, np.asarray(rows, dtype=np.intp), hook,
+                          np.empty((n, 3)), np.empty((n, 3)))
+
+    with pytest.raises(TypeError, match="target: float64 expected"):
+        write(target=np.zeros((n, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match=r"seen: shape \(4, 2\) expected"):
+        write(seen=np.zeros((n, 3)))
+    with pytest.raises(IndexError, match="outside the drag hook"):
+        write(rows=[0, 1, 2, 6])
+    assert not hook.any()
+    with pytest.raises(TypeError, match="types: int32 expected"):
+        native.read_grains(np.zeros(3, dtype=np.int64), np.zeros((3, 3)), np.zeros((3, 3)),
+                           np.zeros(3, dtype=np.int32), MOBILE_TYPE, 0.06, 0.0, None)

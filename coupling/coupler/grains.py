@@ -9,8 +9,9 @@
   weight of a grain no contact acts on any more; ``implicit_drag`` needs it.
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
-Numpy (``NonDragForces.estimate`` runs the same loop compiled when it is built:
-``coupling.kernels.native``); nothing here calls the engine (``NonDragForces.in_dem`` reads the
+Numpy (``NonDragForces.estimate`` runs the same loop compiled when it is built, and
+``Coupler._write_drag`` its own with ``interval_impulse``'s: ``coupling.kernels.native``);
+nothing here calls the engine (``NonDragForces.in_dem`` reads the
 DEM's gravity from the configuration).
 """
 

@@ -18,6 +18,16 @@
  *                      moving grains' u)
  *   collisions         driver.statistics.ParticleStatistics._collisions (the hop tracker, the
  *                      bed collisions, their histograms and the hop sums)
+ *   count_type, read_grains
+ *                      coupler.Coupler._read_grains with _drag_height (the mobile rows of
+ *                      the engine's arrays, x modulo the period as numpy's remainder, y above
+ *                      the fluid bed, the crest for sheltered grains)
+ *   write_drag         coupler.Coupler._write_drag with grains.interval_impulse (the drag,
+ *                      the lift, the impulse, written into the engine's drag hook)
+ *   record_exchange    the per-grain part of coupler.Coupler._record_exchange (the sample's
+ *                      arrays, the impulse summed over the grains as numpy's axis-0
+ *                      reduction adds the rows: in turn, not pairwise)
+ *   fluid_impulse      cfd.state.AppliedExchange.impulse (C-contiguous fields)
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
@@ -32,7 +42,9 @@
  *
  * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
  * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
- * Python wrappers, which are the only callers.
+ * Python wrappers, which are the only callers. The coupler's loops (read_grains and below)
+ * read the engine's views and the coupler's per-grain arrays, columns and transposes among
+ * them, as they come: of any strides, their dtype and shape checked here (get_array).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

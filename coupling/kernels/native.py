@@ -9,9 +9,12 @@ differ from numpy's in the last bit). The kernels call them where they apply: th
 interpolation and the projection entries on grids of one column (nx = 1, the 1DV fluid), the
 stencil's projection and gather, the drag coefficients of one grain diameter, the eddy
 fluctuations (``dispersion.EddyDispersion.sample``, after its draws), the non-drag force
-estimate (``coupling.coupler.grains.NonDragForces.estimate``) and the per-grain loops of the
+estimate (``coupling.coupler.grains.NonDragForces.estimate``), the per-grain loops of the
 particle statistics (``coupling.driver.statistics.ParticleStatistics.record``: the profile
-bins, the hop tracker and the bed collisions; numpy's results to the bit).
+bins, the hop tracker and the bed collisions; numpy's results to the bit) and the coupler's
+per-grain glue around the engine (``coupling.coupler.coupler.Coupler._read_grains``,
+``_write_drag`` and ``_record_exchange`` with the fluid's applied impulse: each one loop of
+numpy's operations, in numpy's order, to the bit).
 
 The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
