@@ -763,9 +763,10 @@ def test_the_impulse_summed_over_the_grains_adds_them_in_turn_as_numpy(both, n):
     assert_same_bits(impulse[:, :2].sum(axis=0), np.array(in_turn))
     velocity, position = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
     seen, fluctuation, shelter = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)), rng.uniform(0.0, 1.0, n)
-    sample, summed = native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse)
+    *sample, summed = native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse)
     assert_same_bits(summed, np.array(in_turn))
-    assert_same_bits(sample, np.concatenate([velocity.T, position[:, 2:].T, (seen * shelter[:, None] + fluctuation).T]))
+    assert_same_bits(np.array(sample), np.concatenate([velocity.T, position[:, 2:].T,
+                                                       (seen * shelter[:, None] + fluctuation).T]))
 
 
 def test_pairwise_sums_would_differ_from_the_impulse_sum():

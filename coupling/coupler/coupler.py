@@ -543,9 +543,8 @@ class Coupler:
         against what the fluid equation applied) and the sample of the interval
         (``Coupler.sample``)."""
         if native.enabled:  # the per-grain lines below, compiled (``native.record_exchange``)
-            block, impulse = native.record_exchange(grains.velocity, grains.position, seen, drag.shelter,
-                                                    drag.fluctuation, drag.impulse)
-            u, v, w, z, fluid_u, fluid_v = block
+            u, v, w, z, fluid_u, fluid_v, impulse = native.record_exchange(
+                grains.velocity, grains.position, seen, drag.shelter, drag.fluctuation, drag.impulse)
         else:
             u, v, w = grains.velocity.T.copy()  # each component contiguous, in one copy
             z = grains.position[:, 2].copy()

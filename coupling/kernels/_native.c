@@ -898,28 +898,29 @@ static PyObject *count_type(PyObject *self, PyObject *args)
 }
 
 /* read_grains(types, wanted, x, v, id, length_x, y_origin, crest, rows, ids, position, velocity,
- *             heights) -> below
+ *             grain_x, grain_y, y_drag) -> below
  *
  * Coupler._read_grains and _drag_height over the engine's per-atom arrays types, id (int32,
  * nlocal) and x, v (nlocal, 3), any strides, into the n = count_type(types, wanted) outputs
  * (contiguous):
  *     rows = (types == wanted).nonzero()[0]          (intp)
  *     position, velocity, ids = x[rows], v[rows], id[rows]
- *     heights[0] = position[:, 0] % length_x         (numpy's remainder: np_remainder)
- *     heights[1] = position[:, 1] - y_origin
+ *     grain_x = position[:, 0] % length_x            (numpy's remainder: np_remainder)
+ *     grain_y = position[:, 1] - y_origin
  * and, when crest is a number (not None: sheltered grains) and some y < crest,
- *     heights[2] = np.maximum(y, crest)              (below = 1; else heights[2] is untouched) */
+ *     y_drag = np.maximum(grain_y, crest)            (below = 1; else y_drag is untouched)
+ * (separate arrays, not the rows of one block: numpy's views of rows cost more than arrays) */
 static PyObject *read_grains(PyObject *self, PyObject *args)
 {
     PyObject *types_o, *x_o, *v_o, *id_o, *crest_o, *result = NULL;
     Py_buffer types = {0}, x = {0}, v = {0}, id = {0}, rows = {0}, ids = {0}, position = {0}, velocity = {0},
-        heights = {0};
-    Py_buffer *views[] = {&types, &x, &v, &id, &rows, &ids, &position, &velocity, &heights};
+        grain_x = {0}, grain_y = {0}, drag_y = {0};
+    Py_buffer *views[] = {&types, &x, &v, &id, &rows, &ids, &position, &velocity, &grain_x, &grain_y, &drag_y};
     Py_ssize_t ts0, ts1, xs0, xs1, vs0, vs1, is0, is1;
     int wanted;
     double length_x, y_origin;
-    if (!PyArg_ParseTuple(args, "OiOOOddOw*w*w*w*w*", &types_o, &wanted, &x_o, &v_o, &id_o, &length_x, &y_origin,
-                          &crest_o, &rows, &ids, &position, &velocity, &heights))
+    if (!PyArg_ParseTuple(args, "OiOOOddOw*w*w*w*w*w*w*", &types_o, &wanted, &x_o, &v_o, &id_o, &length_x,
+                          &y_origin, &crest_o, &rows, &ids, &position, &velocity, &grain_x, &grain_y, &drag_y))
         return NULL;
     Py_ssize_t n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
     int sheltered = crest_o != Py_None;
@@ -934,13 +935,14 @@ static PyObject *read_grains(PyObject *self, PyObject *args)
             || get_doubles(v_o, &v, nlocal, 3, 0, &vs0, &vs1, "v")
             || check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&ids, n, 4, "ids")
             || check_size(&position, 3 * n, 8, "position") || check_size(&velocity, 3 * n, 8, "velocity")
-            || check_size(&heights, 3 * n, 8, "heights"))
+            || check_size(&grain_x, n, 8, "grain_x") || check_size(&grain_y, n, 8, "grain_y")
+            || check_size(&drag_y, n, 8, "y_drag"))
         goto done;
     const int *t = types.buf, *atom_id = id.buf;
     const double *xa = x.buf, *va = v.buf;
     Py_ssize_t *row = rows.buf;
     int *grain_id = ids.buf;
-    double *pos = position.buf, *vel = velocity.buf, *gx = heights.buf, *gy = gx + n, *y_drag = gy + n;
+    double *pos = position.buf, *vel = velocity.buf, *gx = grain_x.buf, *gy = grain_y.buf, *y_drag = drag_y.buf;
     Py_ssize_t p = 0;
     int below = 0;
     for (Py_ssize_t r = 0; r < nlocal; r++) {
@@ -970,7 +972,7 @@ static PyObject *read_grains(PyObject *self, PyObject *args)
             y_drag[p] = np_max(gy[p], crest);
     result = PyBool_FromLong(below);
 done:
-    release_all(views, 9);
+    release_all(views, 11);
     return result;
 }
 
@@ -1042,14 +1044,14 @@ done:
     return result;
 }
 
-/* record_exchange(velocity, position, seen, shelter, fluctuation, impulse, sample, impulse_sum)
+/* record_exchange(velocity, position, seen, shelter, fluctuation, impulse, u, v, w, z, fluid_u,
+ *                 fluid_v, impulse_sum)
  *
  * The per-grain part of Coupler._record_exchange for n grains: velocity, position, impulse
- * (n, 3), seen, fluctuation (n, 2), shelter (n,), any strides; sample (6, n) and impulse_sum
- * (2,) contiguous outputs:
- *     sample[0:3] = velocity.T                         (u, v, w)
- *     sample[3] = position[:, 2]                       (z)
- *     sample[4:6] = (seen * shelter[:, None] + fluctuation).T   (fluid_u, fluid_v)
+ * (n, 3), seen, fluctuation (n, 2), shelter (n,), any strides; u, v, w, z, fluid_u, fluid_v
+ * (n,) and impulse_sum (2,) contiguous outputs:
+ *     u, v, w = velocity.T;  z = position[:, 2]
+ *     fluid_u, fluid_v = (seen * shelter[:, None] + fluctuation).T
  *     impulse_sum = impulse[:, :2].sum(axis=0)
  * numpy reduces axis 0 of an (n, 2) array of rows of 3 by adding the rows in turn to the
  * identity 0.0 (not pairwise: the inner loop runs along the 2 columns; tests/
@@ -1057,15 +1059,20 @@ done:
 static PyObject *record_exchange(PyObject *self, PyObject *args)
 {
     PyObject *velocity_o, *position_o, *seen_o, *shelter_o, *fluctuation_o, *impulse_o, *result = NULL;
-    Py_buffer velocity = {0}, position = {0}, seen = {0}, shelter = {0}, fluctuation = {0}, impulse = {0},
-        sample = {0}, impulse_sum = {0};
-    Py_buffer *views[] = {&velocity, &position, &seen, &shelter, &fluctuation, &impulse, &sample, &impulse_sum};
+    Py_buffer velocity = {0}, position = {0}, seen = {0}, shelter = {0}, fluctuation = {0}, impulse = {0}, u = {0},
+        v = {0}, w = {0}, z = {0}, fluid_u = {0}, fluid_v = {0}, impulse_sum = {0};
+    Py_buffer *views[] = {&velocity, &position, &seen, &shelter, &fluctuation, &impulse, &u, &v, &w, &z, &fluid_u,
+                          &fluid_v, &impulse_sum};
+    Py_buffer *outputs[] = {&u, &v, &w, &z, &fluid_u, &fluid_v};
     Py_ssize_t vs0, vs1, xs0, xs1, ss0, ss1, hs0, hs1, fs0, fs1, is0, is1;
-    if (!PyArg_ParseTuple(args, "OOOOOOw*w*", &velocity_o, &position_o, &seen_o, &shelter_o, &fluctuation_o,
-                          &impulse_o, &sample, &impulse_sum))
+    if (!PyArg_ParseTuple(args, "OOOOOOw*w*w*w*w*w*w*", &velocity_o, &position_o, &seen_o, &shelter_o,
+                          &fluctuation_o, &impulse_o, &u, &v, &w, &z, &fluid_u, &fluid_v, &impulse_sum))
         return NULL;
-    Py_ssize_t n = sample.len / 8 / 6;
-    if (check_size(&sample, 6 * n, 8, "sample") || check_size(&impulse_sum, 2, 8, "impulse_sum")
+    Py_ssize_t n = u.len / 8;
+    for (int k = 0; k < 6; k++)
+        if (check_size(outputs[k], n, 8, "the sample's arrays"))
+            goto done;
+    if (check_size(&impulse_sum, 2, 8, "impulse_sum")
             || get_doubles(velocity_o, &velocity, n, 3, 0, &vs0, &vs1, "velocity")
             || get_doubles(position_o, &position, n, 3, 0, &xs0, &xs1, "position")
             || get_doubles(seen_o, &seen, n, 2, 0, &ss0, &ss1, "seen")
@@ -1075,16 +1082,18 @@ static PyObject *record_exchange(PyObject *self, PyObject *args)
         goto done;
     const double *vel = velocity.buf, *pos = position.buf, *s = seen.buf, *sh = shelter.buf, *fl = fluctuation.buf,
         *imp = impulse.buf;
-    double *out = sample.buf, *sum = impulse_sum.buf;
+    double *out[6], *sum = impulse_sum.buf;
+    for (int k = 0; k < 6; k++)
+        out[k] = outputs[k]->buf;
     double sum_x = 0.0, sum_y = 0.0;
     for (Py_ssize_t p = 0; p < n; p++) {
         for (int c = 0; c < 3; c++)
-            out[c * n + p] = vel[p * vs0 + c * vs1];
-        out[3 * n + p] = pos[p * xs0 + 2 * xs1];
+            out[c][p] = vel[p * vs0 + c * vs1];
+        out[3][p] = pos[p * xs0 + 2 * xs1];
         for (int c = 0; c < 2; c++) {
             double fluid = s[p * ss0 + c * ss1] * sh[p * hs0];
             fluid += fl[p * fs0 + c * fs1];
-            out[(4 + c) * n + p] = fluid;
+            out[4 + c][p] = fluid;
         }
         sum_x += imp[p * is0];
         sum_y += imp[p * is0 + is1];
@@ -1094,7 +1103,7 @@ static PyObject *record_exchange(PyObject *self, PyObject *args)
     result = Py_None;
     Py_INCREF(result);
 done:
-    release_all(views, 8);
+    release_all(views, 13);
     return result;
 }
 

@@ -237,16 +237,14 @@ def read_grains(types: np.ndarray, position: np.ndarray, velocity: np.ndarray, i
     (int32, nlocal) and ``position``, ``velocity`` (float64, nlocal, 3), of any strides
     (``coupler.Coupler._read_grains`` and its ``_drag_height``; ``crest``: where sheltered grains
     take their drag, None without sheltering). Returns ``(rows, ids, x, y, position, velocity,
-    y_drag)``, new arrays (x, y and y_drag the rows of one block), ``y_drag`` the same object as
-    ``y`` when no grain lies below the crest."""
+    y_drag)``, new arrays, ``y_drag`` the same object as ``y`` when no grain lies below the crest."""
     n = _native.count_type(types, mobile_type)
     rows = np.empty(n, dtype=np.intp)
     grain_ids = np.empty(n, dtype=np.int32)
     grain_position, grain_velocity = np.empty((n, 3)), np.empty((n, 3))
-    heights = np.empty((3, n))
+    x, y, y_drag = np.empty(n), np.empty(n), np.empty(n)  # (cheaper than views of the rows of one block)
     below = _native.read_grains(types, mobile_type, position, velocity, ids, length_x, y_origin, crest, rows,
-                                grain_ids, grain_position, grain_velocity, heights)
-    x, y, y_drag = heights
+                                grain_ids, grain_position, grain_velocity, x, y, y_drag)
     return rows, grain_ids, x, y, grain_position, grain_velocity, y_drag if below else y
 
 
@@ -264,13 +262,16 @@ def write_drag(seen: np.ndarray, target: np.ndarray, coefficient: np.ndarray, ex
 
 
 def record_exchange(velocity: np.ndarray, position: np.ndarray, seen: np.ndarray, shelter: np.ndarray,
-                    fluctuation: np.ndarray, impulse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    fluctuation: np.ndarray, impulse: np.ndarray) -> tuple[np.ndarray, ...]:
     """The per-grain part of ``coupler.Coupler._record_exchange``: the sample's u, v, w, z,
-    fluid_u and fluid_v, the rows (6, n) of one new block, and the impulse summed over the
-    grains, x and y (2,) [N s], as numpy sums ``impulse[:, :2].sum(axis=0)``."""
-    sample, impulse_sum = np.empty((6, velocity.shape[0])), np.empty(2)
-    _native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse, sample, impulse_sum)
-    return sample, impulse_sum
+    fluid_u and fluid_v (n,), new arrays, and the impulse summed over the grains, x and y (2,)
+    [N s], as numpy sums ``impulse[:, :2].sum(axis=0)``."""
+    n = velocity.shape[0]
+    u, v, w, z, fluid_u, fluid_v = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    impulse_sum = np.empty(2)
+    _native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse, u, v, w, z, fluid_u, fluid_v,
+                            impulse_sum)
+    return u, v, w, z, fluid_u, fluid_v, impulse_sum
 
 
 def fluid_impulse(applied, cell_volumes: np.ndarray) -> np.ndarray:
