@@ -518,3 +518,20 @@ def test_exchange_record_sums_as_float64_arrays_would_and_keeps_its_state():
     assert resumed.cumulative == record.cumulative
     final = record.state_dict()
     assert record.cumulative == float(np.max(np.abs(final["sum"]))) / float(np.max(final["scale"]))
+
+
+@pytest.mark.parametrize("particles, fluid", [
+    ([2e-7, -3e-8], [-2e-7 + 1e-21, 3e-8]), ([0.0, 0.0], [1e-9, -2e-9]), ([np.nan, 1e-7], [0.0, -1e-7]),
+    ([1e-7, np.nan], [-1e-7, 0.0]), ([-0.0, 5e-8], [0.0, np.inf]), ([1e-7, 2e-7], [np.nan, -2e-7])])
+@pytest.mark.parametrize("components", [1, 2])
+def test_exchange_relative_error_is_numpys_max_over_the_components(particles, fluid, components):
+    """max |p + f| / max |p| over the components as numpy computes it (NaN where one is; a zero
+    scale divides by 1), in Python floats; the record takes the same number."""
+    p, f = np.array(particles)[:components], np.array(fluid)[:components]
+    with np.errstate(invalid="ignore"):
+        expected = float(np.max(np.abs(p + f))) / (float(np.max(np.abs(p))) or 1.0)
+    exchange = Exchange(np.array(particles), np.array(fluid), components)
+    record = ExchangeRecord()
+    record.add(exchange)
+    for got in (exchange.relative_error, record.max):
+        assert type(got) is float and np.float64(got).tobytes() == np.float64(expected).tobytes()

@@ -50,11 +50,7 @@ class Exchange:
         """max |particles + fluid| / max |particles| over the components (None: one-way)."""
         if self.fluid is None:
             return None
-        c = self.components
-        # in Python floats: one or two components (the same operations as numpy's on them)
-        particles, fluid = self.particles.tolist()[:c], self.fluid.tolist()[:c]
-        scale = _max_abs(particles) or 1.0
-        return _max_abs([p + f for p, f in zip(particles, fluid)]) / scale
+        return _relative_error(self.particles.tolist(), self.fluid.tolist(), self.components)
 
 
 class ExchangeRecord:
@@ -73,9 +69,9 @@ class ExchangeRecord:
         self.intervals = 0
 
     def add(self, exchange: Exchange) -> None:
-        error = exchange.relative_error
-        self.max = error if self.max is None else max(self.max, error)
         particles, fluid = exchange.particles.tolist(), exchange.fluid.tolist()
+        error = _relative_error(particles, fluid, exchange.components)  # exchange.relative_error
+        self.max = error if self.max is None else max(self.max, error)
         for i in range(exchange.components):  # one or two: element by element
             p = particles[i]
             self.sum[i] += p + fluid[i]
@@ -149,14 +145,19 @@ class SourceAverage:
         return self.work
 
 
-def _max_abs(values: list[float]) -> float:
-    """max |v| of a few floats, as ``np.max(np.abs(values))`` gives it (NaN if one is)."""
-    largest = abs(values[0])
-    for value in values[1:]:
-        value = abs(value)
+def _relative_error(particles: list[float], fluid: list[float], components: int) -> float:
+    """max |p + f| / max |p| over the first ``components`` (one or two) of the impulses
+    ``particles`` and ``fluid`` (``Exchange.relative_error``), in Python floats, with the
+    operations numpy's ``np.max(np.abs(...))`` would do on them: the largest value, NaN if one
+    is (a max |p| of 0 divides by 1)."""
+    largest_sum, largest = abs(particles[0] + fluid[0]), abs(particles[0])
+    for i in range(1, components):
+        total, value = abs(particles[i] + fluid[i]), abs(particles[i])
+        if total > largest_sum or total != total:
+            largest_sum = total
         if value > largest or value != value:
             largest = value
-    return largest
+    return largest_sum / (largest or 1.0)
 
 
 def x_average(cells: np.ndarray) -> np.ndarray:
