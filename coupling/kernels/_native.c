@@ -798,10 +798,6 @@ done:
     return result;
 }
 
-/* A float64 argument (format "d") of shape (rows,) (cols = 0) or (rows, cols) (rows < 0: any
- * number of rows, view->shape[0]), of any strides: the coupler's per-grain arrays are often
- * columns or transposes of others. Its strides in doubles go to s0 (along the rows) and s1
- * (along the columns; 0 for a vector). */
 /* Whether a buffer format is the type ``code`` ('d' float64, 'i' int32) in the machine's byte
  * order: "d", as numpy gives it, or "<d" on a little-endian machine, as ctypes' arrays (the
  * engine's views) give it */
@@ -810,7 +806,8 @@ static int native_format(const char *format, char code)
     const union { unsigned short word; unsigned char first; } probe = {1};
     if (format == NULL)
         return 0;
-    if (*format == '@' || *format == '=' || (*format == '<' && probe.first == 1) || (*format == '>' && probe.first == 0))
+    int little = probe.first == 1;
+    if (*format == '@' || *format == '=' || (*format == '<' && little) || (*format == '>' && !little))
         format++;
     return format[0] == code && format[1] == '\0';
 }
@@ -831,7 +828,8 @@ static int get_array(PyObject *obj, Py_buffer *view, char code, Py_ssize_t rows,
                      code == 'd' ? "float64" : "int32", view->format ? view->format : "B");
         goto fail;
     }
-    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows) || (ndim == 2 && cols >= 0 && view->shape[1] != cols)) {
+    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows)
+            || (ndim == 2 && cols >= 0 && view->shape[1] != cols)) {
         if (ndim == 2)
             PyErr_Format(PyExc_ValueError, "%s: shape (%zd, %zd) expected", name, rows, cols);
         else
@@ -852,6 +850,7 @@ fail:
     return -1;
 }
 
+/* get_array of float64 */
 static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize_t cols, int writable,
                        Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
 {
@@ -888,7 +887,8 @@ static PyObject *count_type(PyObject *self, PyObject *args)
     Py_buffer types = {0};
     Py_ssize_t s0, s1, n = 0;
     int wanted;
-    if (!PyArg_ParseTuple(args, "Oi", &types_o, &wanted) || get_array(types_o, &types, 'i', -1, 0, 0, &s0, &s1, "types"))
+    if (!PyArg_ParseTuple(args, "Oi", &types_o, &wanted)
+            || get_array(types_o, &types, 'i', -1, 0, 0, &s0, &s1, "types"))
         return NULL;
     const int *t = types.buf;
     for (Py_ssize_t r = 0; r < types.shape[0]; r++)
@@ -1127,7 +1127,8 @@ static PyObject *fluid_impulse(PyObject *self, PyObject *args)
     if (check_size(&out, 2, 8, "out") || get_doubles(volumes_o, &volumes, -1, -1, 0, &s0, &s1, "volumes"))
         goto done;
     Py_ssize_t ny = volumes.shape[0], nx = volumes.shape[1], cells = ny * nx;
-    if (get_doubles(fx_o, &fx, ny, nx, 0, &s0, &s1, "force_x") || get_doubles(fy_o, &fy, ny, nx, 0, &s0, &s1, "force_y"))
+    if (get_doubles(fx_o, &fx, ny, nx, 0, &s0, &s1, "force_x")
+            || get_doubles(fy_o, &fy, ny, nx, 0, &s0, &s1, "force_y"))
         goto done;
     if (!PyBuffer_IsContiguous(&fx, 'C') || !PyBuffer_IsContiguous(&fy, 'C') || !PyBuffer_IsContiguous(&volumes, 'C')) {
         result = Py_False;
