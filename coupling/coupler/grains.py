@@ -12,8 +12,9 @@
 - ``GrainCount``: the mobile grains expected from one interval to the next, and those lost.
 
 Numpy (``drag_terms`` and ``NonDragForces.estimate`` run the same loops compiled when they are
-built: ``coupling.kernels.native``); nothing here calls the engine (``NonDragForces.in_dem``
-reads the DEM's gravity from the configuration).
+built, and ``Coupler._write_drag`` its own with ``interval_impulse``'s: ``coupling.kernels.native``);
+nothing here calls the engine (``NonDragForces.in_dem`` reads the DEM's gravity from the
+configuration).
 """
 
 from __future__ import annotations

@@ -35,6 +35,16 @@
  *   source_block       coupler.Coupler._set_fluid_sources after the sum over the ranks (the
  *                      source averages, C and the block of the fluid's sources)
  *   turbulence_source  coupler.Coupler._add_turbulence_source on a grid of one column
+ *   count_type, read_grains
+ *                      coupler.Coupler._read_grains with _drag_height (the mobile rows of
+ *                      the engine's arrays, x modulo the period as numpy's remainder, y above
+ *                      the fluid bed, the crest for sheltered grains)
+ *   write_drag         coupler.Coupler._write_drag with grains.interval_impulse (the drag,
+ *                      the lift, the impulse, written into the engine's drag hook)
+ *   record_exchange    the per-grain part of coupler.Coupler._record_exchange (the sample's
+ *                      arrays, the impulse summed over the grains as numpy's axis-0
+ *                      reduction adds the rows: in turn, not pairwise)
+ *   fluid_impulse      cfd.state.AppliedExchange.impulse (C-contiguous fields)
  *
  * The arithmetic (+, -, *, /, sqrt, comparisons) gives the same bits as numpy's when the
  * compiler does not contract a * b + c into one fused operation (built with
@@ -50,7 +60,9 @@
  * Arrays are passed as C-contiguous buffers of float64 (double) or intp (Py_ssize_t),
  * outputs preallocated by the caller; their sizes are checked here, their dtypes by the
  * Python wrappers, which are the only callers (drag_terms checks its inputs' itself: doubles,
- * so that its wrapper passes them on uncopied).
+ * so that its wrapper passes them on uncopied). The coupler's loops (read_grains and below)
+ * read the engine's views and the coupler's per-grain arrays, columns and transposes among
+ * them, as they come: of any strides, their dtype and shape checked here (get_array).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -1654,6 +1666,365 @@ done:
     return result;
 }
 
+/* Whether a buffer format is the type ``code`` ('d' float64, 'i' int32) in the machine's byte
+ * order: "d", as numpy gives it, or "<d" on a little-endian machine, as ctypes' arrays (the
+ * engine's views) give it */
+static int native_format(const char *format, char code)
+{
+    const union { unsigned short word; unsigned char first; } probe = {1};
+    if (format == NULL)
+        return 0;
+    int little = probe.first == 1;
+    if (*format == '@' || *format == '=' || (*format == '<' && little) || (*format == '>' && !little))
+        format++;
+    return format[0] == code && format[1] == '\0';
+}
+
+/* An array argument of float64 (code 'd') or int32 ('i') of shape (rows,) (cols = 0) or (rows,
+ * cols) (rows or cols < 0: any number, view->shape[0] or [1]), of any strides: the coupler's
+ * per-grain arrays are often columns or transposes of others. Its strides in items go to s0
+ * (along the rows) and s1 (along the columns; 0 for a vector). */
+static int get_array(PyObject *obj, Py_buffer *view, char code, Py_ssize_t rows, Py_ssize_t cols, int writable,
+                     Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
+{
+    int ndim = cols ? 2 : 1;
+    Py_ssize_t itemsize = code == 'd' ? 8 : 4;
+    if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (!native_format(view->format, code) || view->itemsize != itemsize) {
+        PyErr_Format(PyExc_TypeError, "%s: %s expected, not the buffer format %s", name,
+                     code == 'd' ? "float64" : "int32", view->format ? view->format : "B");
+        goto fail;
+    }
+    if (view->ndim != ndim || (rows >= 0 && view->shape[0] != rows)
+            || (ndim == 2 && cols >= 0 && view->shape[1] != cols)) {
+        if (ndim == 2)
+            PyErr_Format(PyExc_ValueError, "%s: shape (%zd, %zd) expected", name, rows, cols);
+        else
+            PyErr_Format(PyExc_ValueError, "%s: shape (%zd,) expected", name, rows);
+        goto fail;
+    }
+    for (int k = 0; k < ndim; k++) {
+        if (view->strides[k] % itemsize != 0) {
+            PyErr_Format(PyExc_ValueError, "%s: strides not a multiple of the item size", name);
+            goto fail;
+        }
+    }
+    *s0 = view->strides[0] / itemsize;
+    *s1 = ndim == 2 ? view->strides[1] / itemsize : 0;
+    return 0;
+fail:
+    PyBuffer_Release(view);
+    return -1;
+}
+
+/* get_array of float64 */
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t rows, Py_ssize_t cols, int writable,
+                       Py_ssize_t *s0, Py_ssize_t *s1, const char *name)
+{
+    return get_array(obj, view, 'd', rows, cols, writable, s0, s1, name);
+}
+
+static void release_all(Py_buffer **views, int count)
+{
+    for (int k = 0; k < count; k++)
+        if (views[k]->obj != NULL)
+            PyBuffer_Release(views[k]);
+}
+
+/* numpy's remainder a % b of float64 (npy_remainder, npy_divmod: fmod, then the sign of the
+ * divisor; a zero remainder is +0.0 or -0.0 as b) */
+static double np_remainder(double a, double b)
+{
+    double mod = fmod(a, b);
+    if (!b)
+        return mod;
+    if (mod) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+/* count_type(types, wanted) -> n: how many of the atom types (int32, any strides) are ``wanted`` */
+static PyObject *count_type(PyObject *self, PyObject *args)
+{
+    PyObject *types_o;
+    Py_buffer types = {0};
+    Py_ssize_t s0, s1, n = 0;
+    int wanted;
+    if (!PyArg_ParseTuple(args, "Oi", &types_o, &wanted)
+            || get_array(types_o, &types, 'i', -1, 0, 0, &s0, &s1, "types"))
+        return NULL;
+    const int *t = types.buf;
+    for (Py_ssize_t r = 0; r < types.shape[0]; r++)
+        n += t[r * s0] == wanted;
+    PyBuffer_Release(&types);
+    return PyLong_FromSsize_t(n);
+}
+
+/* read_grains(types, wanted, x, v, id, length_x, y_origin, crest, rows, ids, position, velocity,
+ *             grain_x, grain_y, y_drag) -> below
+ *
+ * Coupler._read_grains and _drag_height over the engine's per-atom arrays types, id (int32,
+ * nlocal) and x, v (nlocal, 3), any strides, into the n = count_type(types, wanted) outputs
+ * (contiguous):
+ *     rows = (types == wanted).nonzero()[0]          (intp)
+ *     position, velocity, ids = x[rows], v[rows], id[rows]
+ *     grain_x = position[:, 0] % length_x            (numpy's remainder: np_remainder)
+ *     grain_y = position[:, 1] - y_origin
+ * and, when crest is a number (not None: sheltered grains) and some y < crest,
+ *     y_drag = np.maximum(grain_y, crest)            (below = 1; else y_drag is untouched)
+ * (separate arrays, not the rows of one block: numpy's views of rows cost more than arrays) */
+static PyObject *read_grains(PyObject *self, PyObject *args)
+{
+    PyObject *types_o, *x_o, *v_o, *id_o, *crest_o, *result = NULL;
+    Py_buffer types = {0}, x = {0}, v = {0}, id = {0}, rows = {0}, ids = {0}, position = {0}, velocity = {0},
+        grain_x = {0}, grain_y = {0}, drag_y = {0};
+    Py_buffer *views[] = {&types, &x, &v, &id, &rows, &ids, &position, &velocity, &grain_x, &grain_y, &drag_y};
+    Py_ssize_t ts0, ts1, xs0, xs1, vs0, vs1, is0, is1;
+    int wanted;
+    double length_x, y_origin;
+    if (!PyArg_ParseTuple(args, "OiOOOddOw*w*w*w*w*w*w*", &types_o, &wanted, &x_o, &v_o, &id_o, &length_x,
+                          &y_origin, &crest_o, &rows, &ids, &position, &velocity, &grain_x, &grain_y, &drag_y))
+        return NULL;
+    Py_ssize_t n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    int sheltered = crest_o != Py_None;
+    double crest = sheltered ? PyFloat_AsDouble(crest_o) : 0.0;
+    if (sheltered && crest == -1.0 && PyErr_Occurred())
+        goto done;
+    if (get_array(types_o, &types, 'i', -1, 0, 0, &ts0, &ts1, "types"))
+        goto done;
+    Py_ssize_t nlocal = types.shape[0];
+    if (get_array(id_o, &id, 'i', nlocal, 0, 0, &is0, &is1, "id")
+            || get_doubles(x_o, &x, nlocal, 3, 0, &xs0, &xs1, "x")
+            || get_doubles(v_o, &v, nlocal, 3, 0, &vs0, &vs1, "v")
+            || check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&ids, n, 4, "ids")
+            || check_size(&position, 3 * n, 8, "position") || check_size(&velocity, 3 * n, 8, "velocity")
+            || check_size(&grain_x, n, 8, "grain_x") || check_size(&grain_y, n, 8, "grain_y")
+            || check_size(&drag_y, n, 8, "y_drag"))
+        goto done;
+    const int *t = types.buf, *atom_id = id.buf;
+    const double *xa = x.buf, *va = v.buf;
+    Py_ssize_t *row = rows.buf;
+    int *grain_id = ids.buf;
+    double *pos = position.buf, *vel = velocity.buf, *gx = grain_x.buf, *gy = grain_y.buf, *y_drag = drag_y.buf;
+    Py_ssize_t p = 0;
+    int below = 0;
+    for (Py_ssize_t r = 0; r < nlocal; r++) {
+        if (t[r * ts0] != wanted)
+            continue;
+        if (p == n) {
+            PyErr_SetString(PyExc_ValueError, "read_grains: more grains of the type than rows");
+            goto done;
+        }
+        row[p] = r;
+        grain_id[p] = atom_id[r * is0];
+        for (int c = 0; c < 3; c++) {
+            pos[3 * p + c] = xa[r * xs0 + c * xs1];
+            vel[3 * p + c] = va[r * vs0 + c * vs1];
+        }
+        gx[p] = np_remainder(pos[3 * p], length_x);
+        gy[p] = pos[3 * p + 1] - y_origin;
+        below |= sheltered && gy[p] < crest;
+        p++;
+    }
+    if (p != n) {
+        PyErr_SetString(PyExc_ValueError, "read_grains: fewer grains of the type than rows");
+        goto done;
+    }
+    if (below)
+        for (p = 0; p < n; p++)
+            y_drag[p] = np_max(gy[p], crest);
+    result = PyBool_FromLong(below);
+done:
+    release_all(views, 11);
+    return result;
+}
+
+/* write_drag(seen, target, coefficient, explicit, lift, previous, steps, timestep, setup, rows,
+ *            hook, force, impulse)
+ *
+ * Coupler._write_drag and grains.interval_impulse for n grains: seen (n, 2), target, explicit,
+ * previous (n, 3), coefficient, lift (n,), any strides; rows (intp, n) of the engine's drag
+ * hook (nlocal, 3), written; force, impulse (n, 3) contiguous outputs:
+ *     force[:, :2] = seen - target[:, :2];  force[:, 2] = 0.0 - target[:, 2]
+ *     force *= coefficient[:, None];  force += explicit
+ *     written = force.copy();  written[:, 1] += lift
+ *     impulse = steps * timestep * written                              (setup)
+ *             = timestep * ((steps - 0.5) * written + 0.5 * previous)  (else)
+ *     hook[rows] = written */
+static PyObject *write_drag(PyObject *self, PyObject *args)
+{
+    PyObject *seen_o, *target_o, *coefficient_o, *explicit_o, *lift_o, *previous_o, *hook_o, *result = NULL;
+    Py_buffer seen = {0}, target = {0}, coefficient = {0}, explicit = {0}, lift = {0}, previous = {0}, hook = {0},
+        rows = {0}, force = {0}, impulse = {0};
+    Py_buffer *views[] = {&seen, &target, &coefficient, &explicit, &lift, &previous, &hook, &rows, &force, &impulse};
+    double steps, timestep;
+    int setup;
+    Py_ssize_t ss0, ss1, ts0, ts1, cs0, cs1, es0, es1, ls0, ls1, ps0, ps1, hs0, hs1;
+    if (!PyArg_ParseTuple(args, "OOOOOOddpy*Ow*w*", &seen_o, &target_o, &coefficient_o, &explicit_o, &lift_o,
+                          &previous_o, &steps, &timestep, &setup, &rows, &hook_o, &force, &impulse))
+        return NULL;
+    Py_ssize_t n = rows.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    if (check_size(&rows, n, sizeof(Py_ssize_t), "rows") || check_size(&force, 3 * n, 8, "force")
+            || check_size(&impulse, 3 * n, 8, "impulse")
+            || get_doubles(seen_o, &seen, n, 2, 0, &ss0, &ss1, "seen")
+            || get_doubles(target_o, &target, n, 3, 0, &ts0, &ts1, "target")
+            || get_doubles(coefficient_o, &coefficient, n, 0, 0, &cs0, &cs1, "coefficient")
+            || get_doubles(explicit_o, &explicit, n, 3, 0, &es0, &es1, "explicit")
+            || get_doubles(lift_o, &lift, n, 0, 0, &ls0, &ls1, "lift")
+            || get_doubles(previous_o, &previous, n, 3, 0, &ps0, &ps1, "previous"))
+        goto done;
+    if (get_doubles(hook_o, &hook, -1, 3, 1, &hs0, &hs1, "hook"))
+        goto done;
+    Py_ssize_t nlocal = hook.shape[0];
+    const Py_ssize_t *row = rows.buf;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        if (row[p] < 0 || row[p] >= nlocal) {
+            PyErr_SetString(PyExc_IndexError, "write_drag: a row lies outside the drag hook");
+            goto done;
+        }
+    }
+    const double *s = seen.buf, *t = target.buf, *b = coefficient.buf, *e = explicit.buf, *l = lift.buf,
+        *prev = previous.buf;
+    double *h = hook.buf, *f = force.buf, *imp = impulse.buf;
+    double whole = steps * timestep, share = steps - 0.5;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        double beta = b[p * cs0];
+        for (int c = 0; c < 3; c++) {
+            double t_c = t[p * ts0 + c * ts1];
+            double fc = c < 2 ? s[p * ss0 + c * ss1] - t_c : 0.0 - t_c;
+            fc *= beta;
+            fc += e[p * es0 + c * es1];
+            f[3 * p + c] = fc;
+            double written = c == 1 ? fc + l[p * ls0] : fc;
+            imp[3 * p + c] = setup ? whole * written : timestep * (share * written + 0.5 * prev[p * ps0 + c * ps1]);
+            h[row[p] * hs0 + c * hs1] = written;
+        }
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release_all(views, 10);
+    return result;
+}
+
+/* record_exchange(velocity, position, seen, shelter, fluctuation, impulse, u, v, w, z, fluid_u,
+ *                 fluid_v, impulse_sum)
+ *
+ * The per-grain part of Coupler._record_exchange for n grains: velocity, position, impulse
+ * (n, 3), seen, fluctuation (n, 2), shelter (n,), any strides; u, v, w, z, fluid_u, fluid_v
+ * (n,) and impulse_sum (2,) contiguous outputs:
+ *     u, v, w = velocity.T;  z = position[:, 2]
+ *     fluid_u, fluid_v = (seen * shelter[:, None] + fluctuation).T
+ *     impulse_sum = impulse[:, :2].sum(axis=0)
+ * numpy reduces axis 0 of an (n, 2) array of rows of 3 by adding the rows in turn to the
+ * identity 0.0 (not pairwise: the inner loop runs along the 2 columns; tests/
+ * test_kernels_native.py checks n = 0 to 300, 1000 and 5000). */
+static PyObject *record_exchange(PyObject *self, PyObject *args)
+{
+    PyObject *velocity_o, *position_o, *seen_o, *shelter_o, *fluctuation_o, *impulse_o, *result = NULL;
+    Py_buffer velocity = {0}, position = {0}, seen = {0}, shelter = {0}, fluctuation = {0}, impulse = {0}, u = {0},
+        v = {0}, w = {0}, z = {0}, fluid_u = {0}, fluid_v = {0}, impulse_sum = {0};
+    Py_buffer *views[] = {&velocity, &position, &seen, &shelter, &fluctuation, &impulse, &u, &v, &w, &z, &fluid_u,
+                          &fluid_v, &impulse_sum};
+    Py_buffer *outputs[] = {&u, &v, &w, &z, &fluid_u, &fluid_v};
+    Py_ssize_t vs0, vs1, xs0, xs1, ss0, ss1, hs0, hs1, fs0, fs1, is0, is1;
+    if (!PyArg_ParseTuple(args, "OOOOOOw*w*w*w*w*w*w*", &velocity_o, &position_o, &seen_o, &shelter_o,
+                          &fluctuation_o, &impulse_o, &u, &v, &w, &z, &fluid_u, &fluid_v, &impulse_sum))
+        return NULL;
+    Py_ssize_t n = u.len / 8;
+    for (int k = 0; k < 6; k++)
+        if (check_size(outputs[k], n, 8, "the sample's arrays"))
+            goto done;
+    if (check_size(&impulse_sum, 2, 8, "impulse_sum")
+            || get_doubles(velocity_o, &velocity, n, 3, 0, &vs0, &vs1, "velocity")
+            || get_doubles(position_o, &position, n, 3, 0, &xs0, &xs1, "position")
+            || get_doubles(seen_o, &seen, n, 2, 0, &ss0, &ss1, "seen")
+            || get_doubles(shelter_o, &shelter, n, 0, 0, &hs0, &hs1, "shelter")
+            || get_doubles(fluctuation_o, &fluctuation, n, 2, 0, &fs0, &fs1, "fluctuation")
+            || get_doubles(impulse_o, &impulse, n, 3, 0, &is0, &is1, "impulse"))
+        goto done;
+    const double *vel = velocity.buf, *pos = position.buf, *s = seen.buf, *sh = shelter.buf, *fl = fluctuation.buf,
+        *imp = impulse.buf;
+    double *out[6], *sum = impulse_sum.buf;
+    for (int k = 0; k < 6; k++)
+        out[k] = outputs[k]->buf;
+    double sum_x = 0.0, sum_y = 0.0;
+    for (Py_ssize_t p = 0; p < n; p++) {
+        for (int c = 0; c < 3; c++)
+            out[c][p] = vel[p * vs0 + c * vs1];
+        out[3][p] = pos[p * xs0 + 2 * xs1];
+        for (int c = 0; c < 2; c++) {
+            double fluid = s[p * ss0 + c * ss1] * sh[p * hs0];
+            fluid += fl[p * fs0 + c * fs1];
+            out[4 + c][p] = fluid;
+        }
+        sum_x += imp[p * is0];
+        sum_y += imp[p * is0 + is1];
+    }
+    sum[0] = sum_x;
+    sum[1] = sum_y;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release_all(views, 13);
+    return result;
+}
+
+/* fluid_impulse(force_x, force_y, volumes, dt, out) -> done
+ *
+ * cfd.state.AppliedExchange.impulse, as Coupler._record_exchange takes it: out (2,) =
+ *     np.array([np.sum(force_x * volumes), np.sum(force_y * volumes)]) * dt
+ * for float64 arrays of one shape (ny, nx), all C-contiguous: numpy's product is then
+ * C-contiguous and its sum the pairwise sum of its ny nx values in memory order (numpy_sum).
+ * Other layouts (numpy's order would follow them) return False with out untouched: the caller
+ * takes numpy's. */
+static PyObject *fluid_impulse(PyObject *self, PyObject *args)
+{
+    PyObject *fx_o, *fy_o, *volumes_o, *result = NULL;
+    Py_buffer fx = {0}, fy = {0}, volumes = {0}, out = {0};
+    Py_buffer *views[] = {&fx, &fy, &volumes, &out};
+    Py_ssize_t s0, s1;
+    double dt, *product = NULL;
+    if (!PyArg_ParseTuple(args, "OOOdw*", &fx_o, &fy_o, &volumes_o, &dt, &out))
+        return NULL;
+    if (check_size(&out, 2, 8, "out") || get_doubles(volumes_o, &volumes, -1, -1, 0, &s0, &s1, "volumes"))
+        goto done;
+    Py_ssize_t ny = volumes.shape[0], nx = volumes.shape[1], cells = ny * nx;
+    if (get_doubles(fx_o, &fx, ny, nx, 0, &s0, &s1, "force_x")
+            || get_doubles(fy_o, &fy, ny, nx, 0, &s0, &s1, "force_y"))
+        goto done;
+    if (!PyBuffer_IsContiguous(&fx, 'C') || !PyBuffer_IsContiguous(&fy, 'C') || !PyBuffer_IsContiguous(&volumes, 'C')) {
+        result = Py_False;
+        Py_INCREF(result);
+        goto done;
+    }
+    product = PyMem_Malloc((size_t)(cells ? cells : 1) * sizeof(double));
+    if (product == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const double *f[2] = {fx.buf, fy.buf}, *vol = volumes.buf;
+    double *o = out.buf, sums[2];
+    for (int c = 0; c < 2; c++) {
+        for (Py_ssize_t k = 0; k < cells; k++)
+            product[k] = f[c][k] * vol[k];
+        sums[c] = numpy_sum(product, cells);
+    }
+    o[0] = sums[0] * dt;
+    o[1] = sums[1] * dt;
+    result = Py_True;
+    Py_INCREF(result);
+done:
+    PyMem_Free(product);
+    release_all(views, 4);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"interpolate_rows", interpolate_rows, METH_VARARGS, "exchange.interpolate_stack on one column (nx = 1)"},
     {"stencil_rows", stencil_rows, METH_VARARGS, "exchange._projection_entries on one column (nx = 1)"},
@@ -1671,6 +2042,11 @@ static PyMethodDef methods[] = {
     {"source_cells", source_cells, METH_VARARGS, "Coupler._stencils, _set_fluid_sources before the rank sum"},
     {"source_block", source_block, METH_VARARGS, "Coupler._set_fluid_sources after the rank sum"},
     {"turbulence_source", turbulence_source, METH_VARARGS, "Coupler._add_turbulence_source"},
+    {"count_type", count_type, METH_VARARGS, "how many atoms are of a type (coupler.Coupler._read_grains)"},
+    {"read_grains", read_grains, METH_VARARGS, "coupler.Coupler._read_grains"},
+    {"write_drag", write_drag, METH_VARARGS, "coupler.Coupler._write_drag"},
+    {"record_exchange", record_exchange, METH_VARARGS, "the per-grain part of coupler.Coupler._record_exchange"},
+    {"fluid_impulse", fluid_impulse, METH_VARARGS, "cfd.state.AppliedExchange.impulse of C-contiguous arrays"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -22,7 +22,10 @@ the bit, and the drag law's where the coupler's compiled drag takes it), and two
 loops of the coupler that run once per interval: the sums of the x-momentum budget
 (``coupling.coupler.budget.ColumnBudget.accumulate``) and the cell-centred fluid fields
 (``coupling.coupler.fields.FluidFieldCache``), each a dozen or two numpy calls on a few dozen
-cells (numpy's results to the bit).
+cells (numpy's results to the bit); and the coupler's per-grain glue around the engine
+(``coupling.coupler.coupler.Coupler._read_grains``, ``_write_drag`` and ``_record_exchange``
+with the fluid's applied impulse: each one loop of numpy's operations, in numpy's order, to
+the bit).
 
 The same switch covers the compiled loops of the 1DV fluid step (``cfd.native``,
 ``cfd/_native.c``): ``enabled`` there is set from the choice made here, so that a run uses
@@ -411,3 +414,56 @@ def turbulence_source(index: np.ndarray, weight: np.ndarray, u_mean_rel: np.ndar
                               int(work), LAW_CODES[law], scale, diameter, c_d_infinity, viscosity, drag_scale, a,
                               average, contiguous(rho_volumes, dtype=float), out)
     return out
+
+
+def read_grains(types: np.ndarray, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray, mobile_type: int,
+                length_x: float, y_origin: float, crest: float | None) -> tuple:
+    """The grains of type ``mobile_type`` among the engine's per-atom arrays ``types``, ``ids``
+    (int32, nlocal) and ``position``, ``velocity`` (float64, nlocal, 3), of any strides
+    (``coupler.Coupler._read_grains`` and its ``_drag_height``; ``crest``: where sheltered grains
+    take their drag, None without sheltering). Returns ``(rows, ids, x, y, position, velocity,
+    y_drag)``, new arrays, ``y_drag`` the same object as ``y`` when no grain lies below the crest."""
+    n = _native.count_type(types, mobile_type)
+    rows = np.empty(n, dtype=np.intp)
+    grain_ids = np.empty(n, dtype=np.int32)
+    grain_position, grain_velocity = np.empty((n, 3)), np.empty((n, 3))
+    x, y, y_drag = np.empty(n), np.empty(n), np.empty(n)  # (cheaper than views of the rows of one block)
+    below = _native.read_grains(types, mobile_type, position, velocity, ids, length_x, y_origin, crest, rows,
+                                grain_ids, grain_position, grain_velocity, x, y, y_drag)
+    return rows, grain_ids, x, y, grain_position, grain_velocity, y_drag if below else y
+
+
+def write_drag(seen: np.ndarray, target: np.ndarray, coefficient: np.ndarray, explicit: np.ndarray, lift: np.ndarray,
+               previous: np.ndarray, steps: int, timestep: float, setup: bool, rows: np.ndarray,
+               hook: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The drag (n, 3) [N] of ``coupler.Coupler._write_drag`` and the impulse it and the lift give
+    over the interval (``grains.interval_impulse``) [N s], written with the lift into the rows
+    ``rows`` (intp) of the engine's drag ``hook`` (nlocal, 3); the float64 inputs of any strides."""
+    n = rows.size
+    force, impulse = np.empty((n, 3)), np.empty((n, 3))
+    _native.write_drag(seen, target, coefficient, explicit, lift, previous, steps, timestep, setup, rows, hook,
+                       force, impulse)
+    return force, impulse
+
+
+def record_exchange(velocity: np.ndarray, position: np.ndarray, seen: np.ndarray, shelter: np.ndarray,
+                    fluctuation: np.ndarray, impulse: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The per-grain part of ``coupler.Coupler._record_exchange``: the sample's u, v, w, z,
+    fluid_u and fluid_v (n,), new arrays, and the impulse summed over the grains, x and y (2,)
+    [N s], as numpy sums ``impulse[:, :2].sum(axis=0)``."""
+    n = velocity.shape[0]
+    u, v, w, z, fluid_u, fluid_v = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    impulse_sum = np.empty(2)
+    _native.record_exchange(velocity, position, seen, shelter, fluctuation, impulse, u, v, w, z, fluid_u, fluid_v,
+                            impulse_sum)
+    return u, v, w, z, fluid_u, fluid_v, impulse_sum
+
+
+def fluid_impulse(applied, cell_volumes: np.ndarray) -> np.ndarray:
+    """``applied.impulse(cell_volumes)`` (``cfd.state.AppliedExchange``, (2,) [N s]): compiled
+    when its force fields and ``cell_volumes`` are C-contiguous float64 of one shape, numpy's
+    otherwise (its order of summation would follow their layout)."""
+    out = np.empty(2)
+    if _native.fluid_impulse(applied.force_x, applied.force_y, cell_volumes, applied.dt, out):
+        return out
+    return applied.impulse(cell_volumes)
