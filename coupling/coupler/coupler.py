@@ -441,7 +441,7 @@ class Coupler:
             other = self.non_drag.estimate(grains.ids, grains.velocity, mass, previous, self.intervals, self.interval,
                                            force)
             implicit = (mass, other, lift, self.interval)  # the lift of this interval accelerates the grain too
-        sheltering = (grains.y, *self.roughness_layer) if self.case.bed.sheltering and self.rough_wall else None
+        sheltering = (grains.y, *self.roughness_layer) if self._sheltered else None
         # the mean flow where the drag samples it (``at_drag`` is ``at`` unless grains are sheltered)
         terms = drag_terms(grains.velocity, u_f, v_f, at_drag["U"], at_drag["V"], at["C"], p.diameter, flow.density,
                            flow.viscosity, p.drag_law, self.drag_scale, sheltering, implicit)
@@ -455,7 +455,7 @@ class Coupler:
         roughness-layer profile between the measured trough and crest of the frozen layer
         (``kernels.exchange.sheltering_factor``; 1 at and above the crest); None when
         ``bed.sheltering`` is off or the bed is erodible."""
-        if not (self.case.bed.sheltering and self.rough_wall):
+        if not self._sheltered:
             return None
         crest, trough = self.roughness_layer
         return sheltering_factor(y, crest, trough)
