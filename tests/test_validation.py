@@ -322,12 +322,20 @@ def test_an_engine_error_reaches_the_user_with_its_error_line_and_command(tmp_pa
 
 
 def test_runaway_grains_stop_the_run_cleanly_and_keep_a_checkpoint(tmp_path):
-    """A force of 1 N on every grain (5000 g) makes the grains run away within a few
-    intervals: the run stops with exit code 3, says why, and keeps its checkpoint."""
+    """A force of 100 N on every grain (60 000 g on the default 5 mm grain), switched on at
+    0.1 s, makes the grains run away within an interval: the run stops with exit code 3, says
+    why, and keeps its checkpoint and the profiles recorded before (at 0.05 and 0.1 s).
+
+    The force must drive the grains past the guard's 50 m/s against their drag. A 5 mm grain
+    moving at 50 m/s through water has a drag of 12 N (the standard curve, C_D = 0.49 at
+    Re = 2.5e5); 100 N balances the drag only at about 160 m/s. Under the 1 N this test
+    applied from the start until 2026-12-21 (terminal speed 14 m/s) the run reached its stop
+    time on this machine, with 40 m/s the fastest grain of its snapshots."""
     path = tmp_path / "runaway.toml"
     path.write_text('[domain]\nlength_x = 0.05\nwidth = 0.03\n[supply]\ninitial_grains = 5\ncontrol = false\n'
                     'max_spinup = 0.2\nmin_spinup = 0.0\n[run]\nsim_time = 0.5\n'
-                    '[dem]\nextra_commands = ["fix kick all addforce 1.0 0.0 0.0"]\n')
+                    '[dem]\nextra_commands = ["variable kick equal 100.0*(time>0.1)", '
+                    '"fix kick all addforce v_kick 0.0 0.0"]\n')
     out = tmp_path / "out"
     # fix addforce changes the model, so it is not on the allow-list: the opt-in lets it through
     proc = subprocess.run([sys.executable, "-m", "coupling", "run", str(path), "--out", str(out), "--no-progress",
