@@ -62,7 +62,7 @@ from coupling.driver.run import Run
 ROOT = Path(__file__).resolve().parents[1]
 
 SPINUP = 8.0  # [s]
-MEASURED = 10.0  # [s]
+MEASURED = 20.0  # [s]
 STEADY_BOUND = 0.01  # the 1 % of the body force
 EXCHANGE_BOUND = 1e-10  # the exchange invariant, relative per interval
 ROUND_OFF = 1e-9  # residual with the tendency: sums of 10 000 fluid steps
