@@ -2,15 +2,15 @@
 
 Case E3 (collision model, three mobile layers of 5 mm glass beads on the frozen layer,
 i_b = 0.035, h = 0.04 m, its own 0.1 m x 0.05 m slab, 20 x 10 diameters, 589 mobile grains) on
-the two-way k-epsilon flow: the whole case, its 10 s measured phase after a spin-up of 8 s
-instead of its 5 s (see below). Everything else -- domain, grid, drag law, coupling interval,
+the two-way k-epsilon flow: the whole case, a 20 s measured phase (its own is 10 s) after a
+spin-up of 8 s instead of its 5 s (see below). Everything else -- domain, grid, drag law, coupling interval,
 bed, seed 1 -- is the case's own.
 
 Spin-up. From the clear-water start the grains slow the flow: the depth mean falls from
 1.29 to about 0.8 m/s with a time constant of about 0.7 s, and the column's int alpha U dy
 then creeps up for several seconds more as the deposit's surface settles (seed 1: +3.5 %
-over 4-14 s, +1.1 % over 8-18 s). The column budget is averaged over the 10 s after an 8 s
-spin-up: 18 s of simulated time in all.
+over 4-14 s, +1.1 % over 8-18 s). The column budget is averaged over the 20 s after an 8 s
+spin-up: 28 s of simulated time in all.
 
 Checks:
 
@@ -32,7 +32,15 @@ Checks:
   by chance less than once in a hundred. A record that wanders more than that fails the
   test too, with both numbers: the closure cannot be shown on it.
 
-Measured (2026-12-20, seed 1: this test, and the same run by hand through
+Measured (2026-12-21, seed 1, the test's own computation run by hand, on
+this machine's install of that day: numpy 2.4.6): with the 20 s window, stable to 28 s, 589
+grains, none lost, exchange 3.6e-15 at most; steady closure +0.86 % with a sampling error of
+0.31 % (2.576 x 0.31 = 0.79 % <= 1 %). The 10 s window of before gave, on that install, +1.19 %
+with 0.61 % (2.576 x 0.61 = 1.57 %: not steady enough), the same 16 digits on the code of
+918cb16 as on the code after it: the realisation had changed with the install, and 10 s was
+too short a record for the closure to be shown on every realisation.
+
+Measured (2026-12-20, seed 1, the 10 s window: this test, and the same run by hand through
 ``coupling.driver.run.Run``): stable to 18 s,
 589 grains, none lost; steady closure +0.33 % with a sampling error of 0.16 % (power
 condition 2.576 x 0.16 = 0.42 % <= 1 %); 193 s of wall time on a 2-core machine running a
@@ -65,7 +73,7 @@ SPINUP = 8.0  # [s]
 MEASURED = 20.0  # [s]
 STEADY_BOUND = 0.01  # the 1 % of the body force
 EXCHANGE_BOUND = 1e-10  # the exchange invariant, relative per interval
-ROUND_OFF = 1e-9  # residual with the tendency: sums of 10 000 fluid steps
+ROUND_OFF = 1e-9  # residual with the tendency: sums of 20 000 fluid steps
 Z_99 = 2.576  # two-sided 99 % point of the normal distribution
 
 
