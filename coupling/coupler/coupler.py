@@ -763,11 +763,11 @@ class Coupler:
         returned); sets it in ``sources`` and returns S_k [m2/s3] (serial runs only)."""
         n = len(grains.ids)
         if self._compiled_1dv:  # the same numbers to the bit in one compiled loop
-            work = native.WORK_COMPUTED if self._work_fed_back(n) else native.WORK_ZERO
             law, scale, c_d_infinity, viscosity = self._compiled_drag_law
             S_k = native.turbulence_source(weights.index, weights.weight, drag.u_mean_rel, drag.fluctuation,
-                                           drag.voidage, work, law, scale, self.case.particles.diameter, c_d_infinity,
-                                           viscosity, self.drag_scale, a, self.source_average.work, self._rho_volumes)
+                                           drag.voidage, self._work_kind(n, work_later=False), law, scale,
+                                           self.case.particles.diameter, c_d_infinity, viscosity, self.drag_scale, a,
+                                           self.source_average.work, self._rho_volumes)
             self.source_average.started = True  # as add_work sets it
         else:
             cells = weights.project(self._turbulence_work(drag, n)[:, None]).reshape(self.grid.ny, self.grid.nx, 1)

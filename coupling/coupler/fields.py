@@ -129,7 +129,7 @@ class FluidFieldCache:
         ``cell_velocity`` takes it)."""
         u_star = None
         if self.rough_wall:
-            U1 = s.U[0] if self.grid.nx == 1 else 0.5 * (s.U[0] + np.roll(s.U[0], -1))
+            U1 = s.U[0] if self.grid.nx == 1 else cell_velocity(s.U, s.V)[0][0]  # one column: U itself
             u_star = self.flow.wall_shear_velocity(U1)
         native.fluid_fields(s.U, s.V, s.k, s.eps, self.flow.eddy_viscosity(), concentration, self._gradient, u_star,
                             self._wall_scale, stack)

@@ -263,12 +263,12 @@ class EddyDispersion:
             raise ValueError("ids must be a 1-D array of integers")
         if ids.size == 0:
             return np.zeros(0), np.zeros(0)
-        p = self.parameters
         if native.enabled:  # the same loops compiled (`coupling.kernels.native`)
             return self._sample_compiled(ids, k, eps, nu_t, dUdy, dt)
         if ids.min() < 1:
             raise ValueError("atom ids must be positive")
         self._grow(int(ids.max()))
+        p = self.parameters
 
         if p.redraw_every_step:
             position = np.arange(ids.size)

@@ -351,9 +351,7 @@ def source_cells(faces: np.ndarray, folded: np.ndarray, y: np.ndarray, y_drag: n
     y_drag = None if y_drag is None else contiguous(y_drag, dtype=float)
     n = y.size
     ny = faces.size - 1
-    if law == "di_felice" and voidage is None and work == WORK_COMPUTED:
-        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
-    alpha = None if voidage is None or law != "di_felice" else contiguous(voidage, dtype=float)
+    alpha = _work_voidage(law, voidage, work)
     arrays = [contiguous(a, dtype=float) for a in (coefficient, target, previous, explicit, u_mean_rel, fluctuation)]
     cells = np.empty((ny, 4 if work == WORK_LATER else 5))
     while True:
@@ -374,6 +372,15 @@ def source_cells(faces: np.ndarray, folded: np.ndarray, y: np.ndarray, y_drag: n
     if y_drag is None:
         return index, weight, index, weight, cells
     return index, weight, drag_index[:drag_span], drag_weight[:drag_span], cells
+
+
+def _work_voidage(law: str, voidage: np.ndarray | None, work: int) -> np.ndarray | None:
+    """The voidage of the grains as the loops of the rate of work take it: contiguous float64
+    for the law ``"di_felice"`` (ValueError when the work is computed without it), None for the
+    others."""
+    if law == "di_felice" and voidage is None and work == WORK_COMPUTED:
+        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+    return None if voidage is None or law != "di_felice" else np.ascontiguousarray(voidage, dtype=float)
 
 
 def source_block(cells: np.ndarray, two_way: bool, a: float, volume: np.ndarray, work: np.ndarray | None,
@@ -404,10 +411,8 @@ def turbulence_source(index: np.ndarray, weight: np.ndarray, u_mean_rel: np.ndar
     entries ``index``, ``weight``, averaged into ``average`` (ny, 1) in place with the weight
     ``a`` (``SourceAverage.add_work``); returns S_k = average / rho_volumes (ny, 1)."""
     _refuse_other_dtypes("turbulence_source", ("average",), [average], [_FLOAT64])
-    if law == "di_felice" and voidage is None and work == WORK_COMPUTED:
-        raise ValueError("drag law 'di_felice' needs the voidage (1 - C) at each grain")
+    alpha = _work_voidage(law, voidage, work)
     contiguous = np.ascontiguousarray
-    alpha = None if voidage is None or law != "di_felice" else contiguous(voidage, dtype=float)
     out = np.empty(average.shape)
     _native.turbulence_source(contiguous(index, dtype=np.intp), contiguous(weight, dtype=float),
                               contiguous(u_mean_rel, dtype=float), contiguous(fluctuation, dtype=float), alpha,
