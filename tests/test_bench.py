@@ -53,7 +53,21 @@ def test_quick_bench_prints_the_figures_as_json():
     for point in [result, erodible] + result["scaling"]:
         assert len(point["coupled_over_dem_repeats"]) == 2
         assert point["coupled_over_dem"] == min(point["coupled_over_dem_repeats"])
-    assert result["ranks"]["coupled_speedup"] == min(result["ranks"]["coupled_speedup_repeats"])
+    # the 2-rank point: the median over every pair of turns of both rounds, each round's beside it
+    rk = result["ranks"]
+    assert rk["method"] == "turns"
+    pairs = rk["coupled_speedup_pairs"]
+    assert len(pairs) == 2 and all(len(r) == 4 for r in pairs)  # the quick plan's 4 pairs of blocks
+    assert rk["coupled_speedup"] == pytest.approx(float(np.median(pairs[0] + pairs[1])), rel=1e-12)
+    assert rk["coupled_speedup_repeats"] == pytest.approx([float(np.median(r)) for r in pairs], rel=1e-12)
+    assert rk["coupled_speedup_ci95"][0] <= rk["coupled_speedup"] <= rk["coupled_speedup_ci95"][1]
+    # the workers took turns: no two pairs of blocks overlap, in the order A B B A A B B A
+    for spans in rk["turn_spans"]:
+        turns = sorted([(*span, "serial", k) for k, span in enumerate(spans["serial"])]
+                       + [(*span, "parallel", k) for k, span in enumerate(spans["parallel"])])
+        assert all(a[1] <= b[0] for a, b in zip(turns, turns[1:])), turns
+        assert [t[2:] for t in turns] == [(role, k) for k in range(4) for role in
+                                          (("serial", "parallel") if k % 2 == 0 else ("parallel", "serial"))]
 
 
 def test_median_run_keeps_a_runs_figures_together():
@@ -143,3 +157,25 @@ def test_a_worker_spec_can_set_the_overlap():
     assert _case_from_spec({"kind": "quick", "overlap": False}).run.overlap is False
     with pytest.raises(ValueError, match="overlap = 'yes' is not allowed"):
         _case_from_spec({"kind": "quick", "overlap": "yes"})
+
+
+def test_the_median_interval_is_the_order_statistics_of_the_binomial_table():
+    """The 95 % interval of a median of n draws: x_(2)..x_(9) for n = 10, x_(6)..x_(15) for
+    n = 20, x_(1)..x_(6) for n = 6 (coverage 1 - 2/64 = 96.9 %), none for n = 5 (the widest,
+    x_(1)..x_(5), covers 1 - 2/32 = 93.8 %): the table of Conover, Practical Nonparametric
+    Statistics (binomial, p = 1/2), and the coverage written out for the small n."""
+    from coupling.tools.bench import median_interval
+
+    rng = np.random.default_rng(3)
+    for n, (lo, hi) in ((10, (2, 9)), (20, (6, 15)), (6, (1, 6))):
+        x = rng.permutation(np.arange(1.0, n + 1))  # x_(i) = i
+        assert median_interval(list(x)) == [lo, hi], n
+    assert median_interval([1.0, 2.0, 3.0, 4.0, 5.0]) is None
+    assert 1 - 2 / 2**6 >= 0.95 > 1 - 2 / 2**5
+
+
+def test_a_worker_pair_refuses_an_unknown_role():
+    from coupling.tools.bench import worker_main
+
+    with pytest.raises(ValueError, match="role = 'both' is not allowed"):
+        worker_main(['{"kind": "quick", "sim_time": 0.01, "blocks": 1, "turns": "/nonexistent", "role": "both"}'])

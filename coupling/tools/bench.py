@@ -48,12 +48,21 @@ that its peak resident memory (``getrusage``, ``ru_maxrss``) is its own. The mac
 (cores, load average before and after) goes with the figures: the benchmark shares the
 machine.
 
+The 2-rank speed-up is measured in turns (``run_worker_pair``): the 1-rank and the 2-rank
+worker are started together, and once both are built they run their pairs of blocks one
+worker at a time, A B B A A B B A ..., each waiting (asleep) while the other runs; the
+speed-up of each pair of turns compares two stretches of the machine's time seconds apart.
+It is the median over the pairs of turns of every round, with a distribution-free 95 %
+interval (``median_interval``), each round's median beside it (``coupled_speedup_repeats``).
+Until 2026-12-21 the two workers ran one after the other, minutes apart, and the speed-up
+was the ratio of their totals: this machine's speed wanders by 10-20 % over seconds to
+minutes, and three such rounds gave 1.70-2.18x for the same code (README, Speed).
+
 Repeats (``bedload bench --repeat N``, ``run_bench(repeat=N)``): every point runs N times,
 each in its own process, the points in turn (all once, then all again), and reports the run
 of median coupled/DEM with every run's figure beside it (``coupled_over_dem_repeats``; the
-2-rank speed-up likewise, over the pairs of one round): on this virtual machine one run of a
-point differs from the next by up to 15 % in coupled/DEM and 30 % in the 2-rank speed-up
-(README, Speed).
+2-rank speed-up: one pair of workers in turns per round): on this virtual machine one run of
+a point differs from the next by up to 15 % in coupled/DEM (README, Speed).
 
 Two-way erodible point (``two_way_erodible``): the sheet-flow setting of issue 11, an
 erodible bed of about 2 500 grains (collision model, three deposited layers) under the
@@ -99,10 +108,11 @@ RANKS_GRAINS = 23_000  # comfortably above 20 000 after the builder's yield
 # (``equal_work_grains``: a point of fewer grains runs the grain-steps of that many in
 # ``scaling_time``, so that its blocks are not a few hundredths of a second of wall time, where
 # one hiccup of the virtual machine decides the figure; 0: every point runs ``scaling_time``)
+# (``ranks_blocks``: the 2-rank point's pairs of blocks, each a turn of ``run_worker_pair``)
 FULL = {"default_time": 2.0, "scaling_time": 0.12, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 6,
-        "equal_work_grains": 10_000}
+        "ranks_blocks": 12, "equal_work_grains": 10_000}
 QUICK = {"default_time": 0.02, "scaling_time": 0.01, "ranks_time": 0.01, "settle_time": 0.01, "blocks": 2,
-         "equal_work_grains": 0}
+         "ranks_blocks": 4, "equal_work_grains": 0}
 QUICK_SCALING_GRAINS = (300, 600)
 QUICK_RANKS_GRAINS = 600
 TWO_WAY_ERODIBLE_GRAINS = 2_500
@@ -168,11 +178,14 @@ def quick_case():
 
 
 # -- one measurement (in this process) ------------------------------------------------------
-def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | None = None) -> dict:
+def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | None = None,
+            gate: "Gate | None" = None) -> dict:
     """DEM-alone and coupled cost of ``case`` over ``sim_time`` simulated seconds of each.
 
     Collective under MPI (every rank calls it; a block's wall time is that of the slowest
-    rank, the other figures rank 0's).
+    rank, the other figures rank 0's). With a ``gate`` (``run_worker_pair``) the worker
+    says when it is ready to measure and runs each pair of blocks (coupled, then DEM alone)
+    only when the gate gives it its turn, so that two workers take turns on the machine.
     """
     from coupling.coupler.coupler import Coupler
     from coupling.engine.liggghts import Liggghts
@@ -222,6 +235,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             output_wall = 0.0
             dem_blocks: list[float] = []
             coupled_blocks: list[float] = []
+            spans: list[list[float]] = []  # each pair of blocks' start and end, seconds since the epoch
             snapshots = 0
 
             def coupled_block() -> tuple[float, float, list[np.ndarray]]:
@@ -250,7 +264,12 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             # advance the same grains in the same state (the bed eroding, the grains
             # accelerating) and differ only by what the coupling does; the coupled run then
             # continues from the state it reached
-            for _ in range(blocks):
+            if gate is not None:
+                gate.ready()
+            for k in range(blocks):
+                if gate is not None:
+                    gate.wait(k)
+                began = wallclock.time()
                 start = EngineState(lmp, comm)
                 wall, output_s, forces = coupled_block()
                 coupled_blocks.append(wall)
@@ -260,6 +279,9 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
                 end.restore(lmp)
                 c.dem.run(0, setup=True)
                 c.dem_ran_alone(per_block * steps)  # the fluid stood still meanwhile
+                spans.append([began, wallclock.time()])
+                if gate is not None:
+                    gate.done(k)
             dem_wall, coupled_wall = sum(dem_blocks), sum(coupled_blocks)
             if out is not None:
                 out.close()
@@ -287,6 +309,8 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             "coupled_over_dem": float(np.median(np.array(coupled_blocks) / np.array(dem_blocks))),
             "coupled_over_dem_total": coupled_wall / dem_wall,
             "block_ratios": [c / d for c, d in zip(coupled_blocks, dem_blocks)],
+            "coupled_block_walls_s": coupled_blocks, "dem_block_walls_s": dem_blocks,
+            "block_grain_steps": natoms * steps * per_block, "block_spans": spans,
             # per grain-step: the median block, for the same reason
             "dem_us_per_grain_step": 1e6 * float(np.median(dem_blocks)) * blocks / grain_steps,
             "coupled_us_per_grain_step": 1e6 * float(np.median(coupled_blocks)) * blocks / grain_steps,
@@ -428,7 +452,12 @@ def worker_main(argv: list[str]) -> int:
 
     comm = mpi_comm()
     logging.basicConfig(level=logging.WARNING)
-    result = measure(_case_from_spec(spec), float(spec["sim_time"]), int(spec["blocks"]), comm=comm)
+    gate = None
+    if "turns" in spec:
+        if spec.get("role") not in ROLES:
+            raise ValueError(f"bench spec role = {spec.get('role')!r} is not allowed: must be one of {ROLES}")
+        gate = Gate(Path(spec["turns"]), spec["role"], comm)
+    result = measure(_case_from_spec(spec), float(spec["sim_time"]), int(spec["blocks"]), comm=comm, gate=gate)
     if comm is not None:
         from mpi4py import MPI
         result["peak_memory_mib_ranks"] = comm.gather(result["peak_memory_mib"], root=0)
@@ -439,27 +468,159 @@ def worker_main(argv: list[str]) -> int:
     return 0
 
 
-def run_worker(spec: dict, ranks: int = 1, timeout: float = 1800.0) -> dict:
-    """Run one measurement in a child process (under ``mpirun -np ranks`` when ranks > 1)."""
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _worker_command(spec: dict, ranks: int) -> tuple[list[str], dict]:
+    """The command line and environment of a worker of ``spec`` on ``ranks`` ranks."""
     from coupling.tools.doctor import mpi_env
 
     cmd = [sys.executable, "-m", "coupling.tools.bench", "worker", json.dumps(spec)]
     env = mpi_env()
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     if ranks > 1:
         mpirun = shutil.which("mpirun")
         if mpirun is None:
             raise RuntimeError("the ranks speed-up needs mpirun (apt-get install openmpi-bin) and mpi4py")
         env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
         cmd = [mpirun, "-np", str(ranks)] + cmd
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=root)
-    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("{")]
-    if done.returncode != 0 or not lines:
-        tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
-        raise RuntimeError(f"benchmark worker {spec} on {ranks} rank(s) failed (exit {done.returncode}): "
+    return cmd, env
+
+
+def _worker_result(spec: dict, ranks: int, returncode: int, stdout: str, stderr: str) -> dict:
+    """The figures a worker printed (its last JSON line), or why it gave none."""
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    if returncode != 0 or not lines:
+        tail = (stderr or stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"benchmark worker {spec} on {ranks} rank(s) failed (exit {returncode}): "
                            + " | ".join(tail))
     return json.loads(lines[-1])
+
+
+def run_worker(spec: dict, ranks: int = 1, timeout: float = 1800.0) -> dict:
+    """Run one measurement in a child process (under ``mpirun -np ranks`` when ranks > 1)."""
+    cmd, env = _worker_command(spec, ranks)
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return _worker_result(spec, ranks, done.returncode, done.stdout, done.stderr)
+
+
+# -- turns: the 2-rank speed-up measured on one stretch of the machine's time ----------------
+ROLES = ("serial", "parallel")
+
+
+def _signal(path: Path) -> None:
+    """Make the empty file ``path`` at once (written aside, then renamed into place)."""
+    aside = path.with_name(path.name + ".part")
+    aside.write_bytes(b"")
+    os.replace(aside, path)
+
+
+class Gate:
+    """A worker's side of the turns of ``run_worker_pair``, through files in a directory the
+    parent made: the worker makes ``<role>.ready`` once it is built and warmed up, runs its
+    pair of blocks k only once ``<role>.go.<k>`` exists, and makes ``<role>.done.<k>`` after
+    it. Every rank waits by looking for the file and sleeping ``POLL_S``, so that a worker
+    waiting for its turn takes no core (a wait inside MPI would spin on one)."""
+
+    POLL_S = 0.002
+
+    def __init__(self, directory: Path, role: str, comm=None):
+        self.directory, self.role, self.comm = Path(directory), role, comm
+
+    def ready(self) -> None:
+        self._say(f"{self.role}.ready")
+
+    def wait(self, k: int) -> None:
+        path = self.directory / f"{self.role}.go.{k}"
+        while not path.exists():
+            wallclock.sleep(self.POLL_S)
+        _barrier(self.comm)
+
+    def done(self, k: int) -> None:
+        self._say(f"{self.role}.done.{k}")
+
+    def _say(self, name: str) -> None:
+        _barrier(self.comm)  # every rank is through the block before the other worker starts
+        if self.comm is None or self.comm.Get_rank() == 0:
+            _signal(self.directory / name)
+
+
+def turn_order(blocks: int) -> list[tuple[int, str]]:
+    """The turns of ``run_worker_pair``: (pair of blocks, role) in the order run, serial and
+    parallel alternating as A B B A A B B A ..., so that a drift of the machine's speed
+    that is linear over two pairs of turns falls on both alike."""
+    return [(k, role) for k in range(blocks) for role in (ROLES if k % 2 == 0 else ROLES[::-1])]
+
+
+def run_worker_pair(spec: dict, ranks: int, timeout: float = 1800.0) -> tuple[dict, dict]:
+    """One measurement of ``spec`` on one rank and on ``ranks`` ranks, the two workers
+    taking turns on the machine: both build and warm up at once, then each pair of blocks
+    (coupled, then DEM alone) of one worker runs while the other waits, in ``turn_order``.
+    The two blocks of a turn k of the serial and the parallel worker lie seconds apart, not
+    minutes as two runs one after the other would (this virtual machine's speed wanders by
+    10-20 % over seconds to minutes: README, Speed), so the speed-up of each pair of turns
+    compares like with like. Returns the serial and the parallel worker's figures."""
+    blocks = int(spec["blocks"])
+    deadline = wallclock.monotonic() + timeout
+    with tempfile.TemporaryDirectory(prefix="bedload-bench-turns-") as turns:
+        turns = Path(turns)
+        workers = {}
+        try:
+            for role, n in zip(ROLES, (1, ranks)):
+                cmd, env = _worker_command(dict(spec, turns=str(turns), role=role), n)
+                with open(turns / f"{role}.stdout", "w") as out, open(turns / f"{role}.stderr", "w") as err:
+                    workers[role] = (subprocess.Popen(cmd, env=env, stdout=out, stderr=err, cwd=ROOT), n)
+
+            def collect(role: str) -> dict:
+                proc, n = workers[role]
+                proc.wait(timeout=max(deadline - wallclock.monotonic(), 1.0))
+                return _worker_result(spec, n, proc.returncode, (turns / f"{role}.stdout").read_text(),
+                                      (turns / f"{role}.stderr").read_text())
+
+            def await_file(role: str, name: str) -> None:
+                proc = workers[role][0]
+                while not (turns / name).exists():
+                    if proc.poll() is not None:
+                        collect(role)  # raises with the worker's last words
+                        raise RuntimeError(f"benchmark worker {role} ended before {name}")
+                    if wallclock.monotonic() > deadline:
+                        raise RuntimeError(f"benchmark workers {spec} took more than {timeout:.0f} s")
+                    wallclock.sleep(Gate.POLL_S)
+
+            for role in ROLES:
+                await_file(role, f"{role}.ready")
+            for k, role in turn_order(blocks):
+                _signal(turns / f"{role}.go.{k}")
+                await_file(role, f"{role}.done.{k}")
+            return collect("serial"), collect("parallel")
+        finally:
+            for proc, _ in workers.values():
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+
+
+def pair_speedups(serial: dict, parallel: dict, walls: str = "coupled_block_walls_s") -> list[float]:
+    """The speed-up of each pair of turns: grain-steps per second of the parallel worker's
+    block over those of the serial worker's block of the same turn (``walls``: the coupled
+    or the DEM-alone blocks)."""
+    return [(parallel["block_grain_steps"] / p) / (serial["block_grain_steps"] / s)
+            for s, p in zip(serial[walls], parallel[walls])]
+
+
+def median_interval(values: list[float], level: float = 0.95) -> list[float] | None:
+    """Distribution-free confidence interval of the median of ``values`` (taken as
+    independent draws): the order statistics x_(j) and x_(n+1-j), j the largest with
+    P(B <= j - 1) <= (1 - level) / 2 for B ~ Binomial(n, 1/2), whose coverage is
+    1 - 2 P(B <= j - 1) >= level (Conover, Practical Nonparametric Statistics, 3rd ed.,
+    section 3.2). None when n is too small for any (level 0.95: n < 6)."""
+    from scipy.stats import binom
+
+    x, n = sorted(values), len(values)
+    j = 0
+    while j < n // 2 and binom.cdf(j, n, 0.5) <= (1.0 - level) / 2.0:
+        j += 1
+    return [x[j - 1], x[n - j]] if j else None
 
 
 # -- the benchmark --------------------------------------------------------------------------
@@ -492,8 +653,8 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
     runs every point that many times, each in a process of its own, the points taken in turn
     (all of them once, then all again: a change of the machine's speed falls on every
     point alike); each point reports the run of median coupled/DEM (``median_run``) and the
-    figure of every run beside it (``coupled_over_dem_repeats``), the 2-rank speed-up the
-    median over the pairs of serial and parallel runs of one round.
+    figure of every run beside it (``coupled_over_dem_repeats``); the 2-rank point runs in
+    turns once per round (``run_worker_pair``, ``ranks_figures``).
     """
     if repeat < 1:
         raise ValueError(f"repeat = {repeat!r} is not allowed: must be >= 1")
@@ -517,15 +678,19 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
                                   "sim_time": point_time(plan, n), "blocks": plan["blocks"]}, 1)
     n_ranks = QUICK_RANKS_GRAINS if quick else RANKS_GRAINS
     ranks_spec = {"kind": "erodible", "grains": n_ranks, "settle_time": plan["settle_time"],
-                  "sim_time": plan["ranks_time"], "blocks": plan["blocks"]}
-    specs["ranks-serial"] = (ranks_spec, 1)
-    if ranks > 1:
-        specs["ranks-parallel"] = (ranks_spec, ranks)
+                  "sim_time": plan["ranks_time"], "blocks": plan["ranks_blocks"]}
     runs: dict[str, list[dict]] = {key: [] for key in specs}
+    rounds: list[tuple[dict, dict]] = []  # the 2-rank point: (serial, parallel) of each round
     for round_ in range(repeat):
         for key, (spec, n_proc) in specs.items():
             log.info("bench: round %d of %d, %s on %d rank(s)", round_ + 1, repeat, spec, n_proc)
             runs[key].append(run_worker(spec, ranks=n_proc))
+        log.info("bench: round %d of %d, %s on 1 and %d ranks in turns", round_ + 1, repeat, ranks_spec, ranks)
+        if ranks > 1:
+            rounds.append(run_worker_pair(ranks_spec, ranks))
+        else:  # one rank: its own speed-up, 1
+            serial = run_worker(ranks_spec, ranks=1)
+            rounds.append((serial, serial))
     main = median_run(runs["main"])
     scaling = []
     for key in scaling_keys:
@@ -534,25 +699,7 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
     r = median_run(runs["two_way_erodible"])
     two_way_erodible = {"case": r["case"], "drag_law": "di_felice", "flow": "kepsilon",
                         **{k: r[k] for k in POINT_KEYS + ("coupled_over_dem_repeats",)}}
-    # ranks over one: the speed-up of each round's pair of runs, the median pair reported
-    parallels = runs.get("ranks-parallel", runs["ranks-serial"])  # one rank: its own speed-up, 1
-    pairs = [{"serial": serial, "parallel": parallel,
-              "coupled_speedup": parallel["coupled_grain_steps_per_s"] / serial["coupled_grain_steps_per_s"]}
-             for serial, parallel in zip(runs["ranks-serial"], parallels)]
-    pair = median_run(pairs, "coupled_speedup")
-    serial, parallel = pair["serial"], pair["parallel"]
-    ranks_result = {
-        "ranks": ranks, "grains": serial["grains"],
-        "coupled_speedup": pair["coupled_speedup"],
-        "coupled_speedup_repeats": pair["coupled_speedup_repeats"],
-        "dem_speedup": parallel["dem_grain_steps_per_s"] / serial["dem_grain_steps_per_s"],
-        "dem_speedup_repeats": [p["parallel"]["dem_grain_steps_per_s"] / p["serial"]["dem_grain_steps_per_s"]
-                                for p in pairs],
-        "serial_coupled_grain_steps_per_s": serial["coupled_grain_steps_per_s"],
-        "parallel_coupled_grain_steps_per_s": parallel["coupled_grain_steps_per_s"],
-        "parallel_time_split": parallel["time_split"],
-        "parallel_coupled_over_dem": parallel["coupled_over_dem"],
-    }
+    ranks_result = ranks_figures(rounds, ranks)
     costs = [p["coupled_us_per_grain_step"] for p in scaling]
     biggest = max(scaling, key=lambda p: p["grains"])
     at_10k = [p for p in scaling if p["grains"] >= 10_000]
@@ -592,6 +739,45 @@ def run_bench(case_name: str = "default", quick: bool = False, ranks: int = 2, r
         "bench_wall_s": round(wallclock.monotonic() - t0, 1),
     }
     return result
+
+
+def ranks_figures(rounds: list[tuple[dict, dict]], ranks: int) -> dict:
+    """The figures of the 2-rank point from each round's serial and parallel worker
+    (``run_worker_pair``): the speed-up is the median over every pair of turns of every
+    round, with its 95 % confidence interval (``median_interval``: the pairs taken as
+    independent, which turns seconds apart on a drifting machine are not quite) and each
+    round's median beside it; the rates are those of all the rounds' blocks together."""
+    coupled = [pair_speedups(s, p) for s, p in rounds]
+    dem = [pair_speedups(s, p, "dem_block_walls_s") for s, p in rounds]
+    pooled, pooled_dem = [x for r in coupled for x in r], [x for r in dem for x in r]
+    medians = [float(np.median(r)) for r in coupled]
+    middle = rounds[int(np.argsort(medians, kind="stable")[(len(medians) - 1) // 2])][1]
+
+    def rate(side: int, walls: str) -> float:
+        return (sum(r[side]["block_grain_steps"] * len(r[side][walls]) for r in rounds)
+                / sum(sum(r[side][walls]) for r in rounds))
+
+    return {
+        "ranks": ranks, "grains": rounds[0][0]["grains"],
+        "method": "turns",  # run_worker_pair: serial and parallel blocks in turn, A B B A
+        "coupled_speedup": float(np.median(pooled)),
+        "coupled_speedup_ci95": median_interval(pooled),
+        "coupled_speedup_repeats": medians,
+        "coupled_speedup_pairs": coupled,
+        "dem_speedup": float(np.median(pooled_dem)),
+        "dem_speedup_ci95": median_interval(pooled_dem),
+        "dem_speedup_repeats": [float(np.median(r)) for r in dem],
+        "dem_speedup_pairs": dem,
+        "serial_coupled_grain_steps_per_s": rate(0, "coupled_block_walls_s"),
+        "parallel_coupled_grain_steps_per_s": rate(1, "coupled_block_walls_s"),
+        "serial_dem_grain_steps_per_s": rate(0, "dem_block_walls_s"),
+        "parallel_dem_grain_steps_per_s": rate(1, "dem_block_walls_s"),
+        "serial_coupled_over_dem": [s["coupled_over_dem"] for s, _ in rounds],
+        "parallel_coupled_over_dem": middle["coupled_over_dem"],
+        "parallel_coupled_over_dem_repeats": [p["coupled_over_dem"] for _, p in rounds],
+        "parallel_time_split": middle["time_split"],
+        "turn_spans": [{"serial": s["block_spans"], "parallel": p["block_spans"]} for s, p in rounds],
+    }
 
 
 def _repeats(point: dict, key: str = "coupled_over_dem") -> str:
@@ -638,9 +824,12 @@ def format_bench(r: dict) -> str:
     lines.append(f"  coupled/DEM at every point at most {r['coupled_over_dem_max']:.3f} "
                  f"(target <= {r['targets']['coupled_over_dem_max']})")
     rk = r["ranks"]
-    lines.append(f"  {rk['ranks']} ranks over 1 on {rk['grains']} grains: coupled x{rk['coupled_speedup']:.2f}, "
-                 f"DEM alone x{rk['dem_speedup']:.2f} (target >= {r['targets']['ranks_speedup']})"
-                 + _repeats(rk, "coupled_speedup"))
+    def ci(key: str) -> str:
+        bounds = rk.get(key + "_ci95")
+        return f" [95 %: {bounds[0]:.2f}-{bounds[1]:.2f}]" if bounds else ""
+    lines.append(f"  {rk['ranks']} ranks over 1 on {rk['grains']} grains, in turns: coupled x{rk['coupled_speedup']:.2f}"
+                 f"{ci('coupled_speedup')}, DEM alone x{rk['dem_speedup']:.2f}{ci('dem_speedup')} "
+                 f"(target >= {r['targets']['ranks_speedup']})" + _repeats(rk, "coupled_speedup"))
     lines.append(f"  peak memory at {r['peak_memory_grains']} grains: {r['peak_memory_mib']:.0f} MiB")
     lines.append(f"  benchmark wall time {r['bench_wall_s']:.0f} s")
     return "\n".join(lines)
