@@ -520,9 +520,12 @@ class Gate:
     parent made: the worker makes ``<role>.ready`` once it is built and warmed up, runs its
     pair of blocks k only once ``<role>.go.<k>`` exists, and makes ``<role>.done.<k>`` after
     it. Every rank waits by looking for the file and sleeping ``POLL_S``, so that a worker
-    waiting for its turn takes no core (a wait inside MPI would spin on one)."""
+    waiting for its turn takes no core (a wait inside MPI would spin on one). ``POLL_S`` is
+    long enough that the sleepers (and the parent, which looks for the files as often) wake
+    20 times a second, not hundreds: each wake takes a core from a rank of the worker whose
+    turn it is for a moment; the wait itself is not timed."""
 
-    POLL_S = 0.002
+    POLL_S = 0.05
 
     def __init__(self, directory: Path, role: str, comm=None):
         self.directory, self.role, self.comm = Path(directory), role, comm
