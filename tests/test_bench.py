@@ -25,12 +25,14 @@ REQUIRED = ("dem_grain_steps_per_s", "coupled_over_dem", "time_split", "ranks_sp
 
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="the 2-rank speed-up needs mpirun")
-def test_quick_bench_prints_the_figures_as_json():
+def test_quick_bench_prints_the_figures_as_json(tmp_path):
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
+               OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
     done = subprocess.run([sys.executable, "-m", "coupling", "bench", "--quick", "--json", "--repeat", "2"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+    # every worker's rank removed the directory it made (rank 1's were left until 2026-12-21)
+    assert not sorted(tmp_path.glob("bedload-bench*")), sorted(tmp_path.iterdir())
     result = json.loads(done.stdout)  # one JSON object, nothing else on standard output
     for key in REQUIRED:
         assert key in result, key

@@ -196,6 +196,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
     rank = 0 if comm is None else comm.Get_rank()
     clock = wallclock.perf_counter
     own_dir = workdir is None
+    # (with a directory of its own, each rank makes and removes one: its log and screen files)
     workdir = Path(tempfile.mkdtemp(prefix="bedload-bench-")) if own_dir else Path(workdir)
     try:
         t_build = clock()
@@ -322,7 +323,7 @@ def measure(case, sim_time: float, blocks: int = 4, comm=None, workdir: Path | N
             "load_average": list(os.getloadavg()),
         }
     finally:
-        if own_dir and rank == 0:
+        if own_dir:
             shutil.rmtree(workdir, ignore_errors=True)
 
 
