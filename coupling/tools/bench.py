@@ -755,7 +755,7 @@ def ranks_figures(rounds: list[tuple[dict, dict]], ranks: int) -> dict:
     dem = [pair_speedups(s, p, "dem_block_walls_s") for s, p in rounds]
     pooled, pooled_dem = [x for r in coupled for x in r], [x for r in dem for x in r]
     medians = [float(np.median(r)) for r in coupled]
-    middle = rounds[int(np.argsort(medians, kind="stable")[(len(medians) - 1) // 2])][1]
+    middle = median_run([{"speedup": m, "parallel": p} for m, (_, p) in zip(medians, rounds)], "speedup")["parallel"]
 
     def rate(side: int, walls: str) -> float:
         return (sum(r[side]["block_grain_steps"] * len(r[side][walls]) for r in rounds)
