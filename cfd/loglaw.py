@@ -84,6 +84,11 @@ class LogLawFlow:
         u_star = 0.0 if self.still else self.config.shear_velocity
         return np.full_like(np.asarray(U1, dtype=float), u_star)
 
+    def bed_shear_velocity(self) -> np.ndarray:
+        """``wall_shear_velocity`` of the current state's first-cell velocity [m/s]
+        (``FlowModel.bed_shear_velocity``)."""
+        return self.wall_shear_velocity(self._state.U[0])
+
     def advance(self, dt: float, sources: Sources | None = None) -> FlowState:
         """Move the clock by ``dt``; the imposed flow does not feel the sources."""
         s = self._state

@@ -247,19 +247,21 @@ class FlowModel:
         if self._state_momentum is None or self._state_momentum[0] is not s:
             if native.enabled and not self._two_d:  # the same loop compiled (`cfd.native`)
                 gamma, gamma_corner, c_wall = native.momentum_terms_1dv(self.config.viscosity, self.eddy_viscosity(),
-                                                                        s.U[0], self._bed_shear_velocity())
+                                                                        s.U[0], self.bed_shear_velocity())
             else:
                 gamma = self.config.viscosity + self.eddy_viscosity()
                 gamma_corner = log_mean_interior_y_faces(to_x_faces(gamma))
-                c_wall = boundary.wall_drag_coefficient(s.U[0], self._bed_shear_velocity())
+                c_wall = boundary.wall_drag_coefficient(s.U[0], self.bed_shear_velocity())
             for a in (gamma, gamma_corner, c_wall):
                 a.setflags(write=False)
             self._state_momentum = (s, gamma, gamma_corner, c_wall)
         return self._state_momentum[1:]
 
-    def _bed_shear_velocity(self) -> np.ndarray:
-        """The wall function's u* of the current state's first-cell velocity [m/s] (the step
-        that made the state computed it from the same numbers: kept with the state)."""
+    def bed_shear_velocity(self) -> np.ndarray:
+        """The wall function's u* of the current state's first-cell velocity ``state.U[0]``
+        [m/s]: ``wall_shear_velocity(state.U[0])``, computed once per state (the step that
+        made the state computed it from the same numbers: kept with the state; read it, do
+        not write it)."""
         s = self._state
         if self._state_u_star is None or self._state_u_star[0] is not s:
             self._state_u_star = (s, self.wall_shear_velocity(s.U[0]))

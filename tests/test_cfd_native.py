@@ -71,7 +71,7 @@ def test_a_1dv_step_is_numpys_within_the_bound(name, monkeypatch):
             model._state_momentum = None  # the momentum terms of the state before, computed afresh
             terms = model.momentum_terms()
             state, applied = model.advance_with_exchange(1e-3, sources)
-            results[compiled] = (state, applied, model._bed_shear_velocity(), terms)
+            results[compiled] = (state, applied, model.bed_shear_velocity(), terms)
         (new, applied, u_new, terms), (ref, applied_ref, u_ref, terms_ref) = results[True], results[False]
         assert np.array_equal(new.V, ref.V) and np.array_equal(new.P, ref.P) and new.time == ref.time
         pairs = {"U": (new.U, ref.U), "k": (new.k, ref.k), "eps": (new.eps, ref.eps), "u_star": (u_new, u_ref),
@@ -85,6 +85,21 @@ def test_a_1dv_step_is_numpys_within_the_bound(name, monkeypatch):
         for field in ("force_y", "V_drag"):
             assert np.array_equal(getattr(applied, field), getattr(applied_ref, field))
     assert max(worst.values()) <= BOUND, worst
+
+
+@pytest.mark.parametrize("name", [name for name in CASES if CASES[name][1].bed == "rough_wall"])
+def test_the_rough_wall_u_star_kept_with_a_compiled_step_is_the_wall_functions_to_the_bit(name):
+    """``bed_shear_velocity`` returns the u* the compiled step computed (kept with the state);
+    the coupler's field cache takes it for the wall's dU/dy (``FluidFieldCache``) in place of
+    ``wall_shear_velocity(state.U[0])``, so over a rough wall the two must be the same bits
+    (kappa U_1 / ln(30 y_1/k_s), the log taken once by numpy in both)."""
+    grid, config, dense = CASES[name]
+    model = FlowModel(grid, config)
+    for step in range(20):
+        model.advance(1e-3, dense_sources(grid, step) if dense else None)
+        kept = model.bed_shear_velocity()
+        assert kept is model._state_u_star[1]  # the step's own, not computed afresh
+        assert np.array_equal(kept, model.wall_shear_velocity(model.state.U[0]))
 
 
 def test_the_compiled_step_is_not_used_with_more_than_one_column(monkeypatch):

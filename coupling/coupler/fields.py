@@ -65,7 +65,8 @@ class FluidFieldCache:
     Parameters
     ----------
     grid : cfd.grid.Grid
-    flow : the fluid model (``state``, ``eddy_viscosity``, ``wall_shear_velocity``)
+    flow : the fluid model (``state``, ``eddy_viscosity``, ``wall_shear_velocity``,
+        ``bed_shear_velocity``)
     kappa : von Karman constant [-]
     rough_wall : whether dU/dy at the first centre comes from the wall function
     """
@@ -119,7 +120,8 @@ class FluidFieldCache:
         np.copyto(out["nu_t"], self.flow.eddy_viscosity())
         dUdy = self._gradient(U_c, out=out["dUdy"])
         if self.rough_wall:
-            u_star = self.flow.wall_shear_velocity(U_c[0])
+            # one column: U_c[0] is the state's U[0], whose u* the flow keeps with the state
+            u_star = self.flow.bed_shear_velocity() if self.grid.nx == 1 else self.flow.wall_shear_velocity(U_c[0])
             dUdy[0] = wall_velocity_gradient(np.abs(u_star), self._y1, self.kappa)
         np.copyto(out["C"], concentration)
 
@@ -128,8 +130,8 @@ class FluidFieldCache:
         and wall function are its own (U_c[0], the wall function's argument, as
         ``cell_velocity`` takes it)."""
         u_star = None
-        if self.rough_wall:
-            U1 = s.U[0] if self.grid.nx == 1 else cell_velocity(s.U, s.V)[0][0]  # one column: U itself
-            u_star = self.flow.wall_shear_velocity(U1)
+        if self.rough_wall:  # one column: U_c[0] is U[0] itself, whose u* the flow keeps with the state
+            u_star = (self.flow.bed_shear_velocity() if self.grid.nx == 1
+                      else self.flow.wall_shear_velocity(cell_velocity(s.U, s.V)[0][0]))
         native.fluid_fields(s.U, s.V, s.k, s.eps, self.flow.eddy_viscosity(), concentration, self._gradient, u_star,
                             self._wall_scale, stack)
