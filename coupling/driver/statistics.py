@@ -184,7 +184,7 @@ class ParticleStatistics:
 
     def transport_rate(self, u: np.ndarray) -> float:
         """Instantaneous q_s = sum(V u_p)/(L_x W) of this rank's grains [m2/s]."""
-        return float(self.grain_volume * np.sum(u) / self.area)
+        return float(self.grain_volume * u.sum() / self.area)  # np.sum's reduction, without its dispatch
 
     def record(self, ids, x, y, u, v, q_s: float, concentration_profile: np.ndarray | None = None,
                comm=None) -> None:
