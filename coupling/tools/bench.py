@@ -109,7 +109,11 @@ RANKS_GRAINS = 23_000  # comfortably above 20 000 after the builder's yield
 # ``scaling_time``, so that its blocks are not a few hundredths of a second of wall time, where
 # one hiccup of the virtual machine decides the figure; 0: every point runs ``scaling_time``)
 # (``ranks_blocks``: the 2-rank point's pairs of blocks, each a turn of ``run_worker_pair``)
-FULL = {"default_time": 2.0, "scaling_time": 0.12, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 6,
+# (``blocks``: the other points' pairs of blocks, 24 since 2026-12-21: the median of more,
+# shorter pairs spreads less from run to run on this machine, whose speed moves within
+# seconds; three runs of the default point gave 1.047-1.139 with 6 pairs, 1.063-1.095 with
+# 24, README "Speed")
+FULL = {"default_time": 2.0, "scaling_time": 0.12, "ranks_time": 0.1, "settle_time": 0.04, "blocks": 24,
         "ranks_blocks": 12, "equal_work_grains": 10_000}
 QUICK = {"default_time": 0.02, "scaling_time": 0.01, "ranks_time": 0.01, "settle_time": 0.01, "blocks": 2,
          "ranks_blocks": 4, "equal_work_grains": 0}
